@@ -1,0 +1,1 @@
+"""The vehicle link: MAVSDK telemetry, offboard setpoints, RC, QGC params and commands."""

@@ -1,0 +1,1 @@
+"""Depth sources, point clouds, the rolling voxel map, frames and transforms."""

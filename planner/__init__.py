@@ -1,0 +1,1 @@
+"""Local planners. Experts live in :mod:`planner.experts`."""

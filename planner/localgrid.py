@@ -1,0 +1,97 @@
+"""Map queries over an observation's local window, for the expert planners.
+
+The window is only 1 m tall (±0.5 m about the vehicle) and the worlds' obstacles stand on the ground, so the
+experts plan in the horizontal plane at the reference altitude: a column of the window that holds any occupied
+cell blocks the plane. Distance fields are computed once per observation and cached.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+from scipy import ndimage
+
+from planner.observation import Observation
+
+
+class LocalGrid:
+    """2D view of the local occupancy window with world ↔ cell conversion and clearance queries."""
+
+    def __init__(self, o_map: np.ndarray, origin_ned_m: np.ndarray, res_m: float):
+        self.o_map = o_map
+        self.origin = np.asarray(origin_ned_m, dtype=float)
+        self.res = float(res_m)
+        self.shape2d = o_map.shape[:2]
+
+    @classmethod
+    def from_observation(cls, obs: Observation) -> LocalGrid:
+        return cls(obs.o_map, obs.map_origin_ned_m, obs.map_res_m)
+
+    # -- geometry ----------------------------------------------------------------------------------------------
+    def to_cell(self, xy: np.ndarray) -> np.ndarray:
+        """Integer cell (i, j) of each horizontal point (n, 2), unclipped."""
+        return np.floor((np.atleast_2d(xy)[:, :2] - self.origin[:2]) / self.res).astype(int)
+
+    def to_xy(self, cells: np.ndarray) -> np.ndarray:
+        """Centre (m) of each cell (n, 2)."""
+        return self.origin[:2] + (np.atleast_2d(cells)[:, :2] + 0.5) * self.res
+
+    def inside(self, xy: np.ndarray) -> np.ndarray:
+        c = self.to_cell(xy)
+        return (c >= 0).all(axis=1) & (c[:, 0] < self.shape2d[0]) & (c[:, 1] < self.shape2d[1])
+
+    # -- fields ------------------------------------------------------------------------------------------------
+    @cached_property
+    def occupied(self) -> np.ndarray:
+        """(nx, ny) bool: the column holds an occupied cell."""
+        return self.o_map.any(axis=2)
+
+    @cached_property
+    def clearance(self) -> np.ndarray:
+        """(nx, ny) distance (m) from each cell centre to the nearest occupied cell centre; window edges are
+        not obstacles (unknown beyond them is treated as free, as the experts' local maps do)."""
+        if not self.occupied.any():
+            return np.full(self.shape2d, 1e3)
+        return ndimage.distance_transform_edt(~self.occupied) * self.res
+
+    @cached_property
+    def clearance_bordered(self) -> np.ndarray:
+        """Like :attr:`clearance`, but the window border counts as an obstacle (for the medial axis)."""
+        padded = np.pad(~self.occupied, 1, constant_values=False)
+        return ndimage.distance_transform_edt(padded)[1:-1, 1:-1] * self.res
+
+    @cached_property
+    def _grad(self) -> tuple[np.ndarray, np.ndarray]:
+        gx, gy = np.gradient(self.clearance, self.res)
+        return gx, gy
+
+    def distance(self, xy: np.ndarray) -> np.ndarray:
+        """Clearance (m) at horizontal points (n, 2), bilinear; outside the window: the nearest edge cell's."""
+        return self._bilinear(self.clearance, xy)
+
+    def distance_gradient(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Clearance (n,) and its gradient (n, 2) at horizontal points."""
+        gx, gy = self._grad
+        return self._bilinear(self.clearance, xy), np.stack([self._bilinear(gx, xy), self._bilinear(gy, xy)], 1)
+
+    def _bilinear(self, field: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        f = (np.atleast_2d(xy)[:, :2] - self.origin[:2]) / self.res - 0.5
+        nx, ny = self.shape2d
+        f[:, 0] = np.clip(f[:, 0], 0.0, nx - 1.000001)
+        f[:, 1] = np.clip(f[:, 1], 0.0, ny - 1.000001)
+        i0 = np.floor(f).astype(int)
+        w = f - i0
+        i, j = i0[:, 0], i0[:, 1]
+        wx, wy = w[:, 0], w[:, 1]
+        return ((1 - wx) * (1 - wy) * field[i, j] + wx * (1 - wy) * field[i + 1, j]
+                + (1 - wx) * wy * field[i, j + 1] + wx * wy * field[i + 1, j + 1])
+
+    def nearest_free(self, xy: np.ndarray, clearance_m: float) -> np.ndarray | None:
+        """The cell centre nearest to ``xy`` with at least ``clearance_m`` clearance, or None if none."""
+        ok = self.clearance >= clearance_m
+        if not ok.any():
+            return None
+        cells = np.argwhere(ok)
+        centres = self.to_xy(cells)
+        return centres[np.argmin(np.sum((centres - np.asarray(xy)[:2]) ** 2, axis=1))]

@@ -1,0 +1,86 @@
+"""The planner's observation: the local occupancy window and the paper's 12-value target vector.
+
+The window is ``shape`` cells (default 100 × 100 × 10 at 0.1 m) in NED axes, snapped to the world grid, with the
+vehicle inside cell ``shape // 2`` (cell (50, 50, 5)). The local target is the point toward the goal at most a
+horizon away that still fits inside the window (with a margin).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    shape: tuple[int, int, int] = field(default=(100, 100, 10), metadata={"min": 4})
+    res_m: float = field(default=0.1, metadata={"min": 0.01, "max": 1.0})
+    horizon_m: float = field(default=4.5, metadata={"min": 0.5})
+    """Local target distance cap (EGO-Planner's planning horizon is 7.5 m; our window is ±5 m)."""
+    window_margin_m: float = field(default=0.3, metadata={"min": 0.0})
+    """The local target stays this far inside the window's faces."""
+    target_speed_m_s: float = field(default=0.8, metadata={"min": 0.05, "max": 5.0})
+    """Speed of the target velocity in o_target, toward the local target (the paper's 0.8 m/s)."""
+
+
+def window_origin(pos_ned_m: np.ndarray, shape: tuple[int, int, int], res_m: float) -> np.ndarray:
+    """World position (m) of the lower corner of cell (0, 0, 0) of the window centred on ``pos_ned_m``."""
+    cell = np.floor(np.asarray(pos_ned_m, dtype=float) / res_m)
+    return (cell - np.asarray(shape) // 2) * res_m
+
+
+def local_target(pos_ned_m: np.ndarray, goal_ned_m: np.ndarray, cfg: ObservationConfig) -> np.ndarray:
+    """The point on the segment toward the goal, at most ``horizon_m`` away and inside the window."""
+    pos = np.asarray(pos_ned_m, dtype=float)
+    delta = np.asarray(goal_ned_m, dtype=float) - pos
+    dist = float(np.linalg.norm(delta))
+    if dist < 1e-9:
+        return pos.copy()
+    u = delta / dist
+    half = np.asarray(cfg.shape) * cfg.res_m / 2.0 - cfg.window_margin_m - cfg.res_m  # the vehicle is off-centre
+    with np.errstate(divide="ignore"):
+        fit = np.where(np.abs(u) > 1e-9, np.maximum(half, 0.0) / np.abs(u), np.inf)
+    reach = min(dist, cfg.horizon_m, float(fit.min()))
+    return pos + reach * u
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What a planner sees at one 2 Hz step."""
+
+    stamp_s: float
+    o_map: np.ndarray
+    """(nx, ny, nz) uint8, 1 = occupied; NED axes; the vehicle is inside cell shape // 2."""
+    map_origin_ned_m: np.ndarray
+    """World position of the lower corner of cell (0, 0, 0)."""
+    map_res_m: float
+    pos_ned_m: np.ndarray
+    """Reference position the new plan starts from (the current setpoint, or the vehicle if it has strayed)."""
+    vel_ned_m_s: np.ndarray
+    acc_ned_m_s2: np.ndarray
+    goal_ned_m: np.ndarray
+    local_target_ned_m: np.ndarray
+    target_vel_ned_m_s: np.ndarray
+
+    @property
+    def o_target(self) -> np.ndarray:
+        """The paper's 12 values: target − position, velocity, target velocity, acceleration (each x, y, z)."""
+        return np.concatenate([self.local_target_ned_m - self.pos_ned_m, self.vel_ned_m_s,
+                               self.target_vel_ned_m_s, self.acc_ned_m_s2])
+
+
+def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.ndarray, pos_ned_m: np.ndarray,
+                      vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray, goal_ned_m: np.ndarray,
+                      cfg: ObservationConfig) -> Observation:
+    """Assemble an observation: local target and target velocity from the reference state and the goal."""
+    if o_map.shape != tuple(cfg.shape):
+        raise ValueError(f"o_map has shape {o_map.shape}, expected {tuple(cfg.shape)}")
+    pos = np.asarray(pos_ned_m, dtype=float)
+    target = local_target(pos, goal_ned_m, cfg)
+    delta = target - pos
+    n = float(np.linalg.norm(delta))
+    target_vel = delta / n * cfg.target_speed_m_s if n > 1e-6 else np.zeros(3)
+    return Observation(float(stamp_s), o_map, np.asarray(map_origin_ned_m, dtype=float), cfg.res_m, pos,
+                       np.asarray(vel_ned_m_s, dtype=float), np.asarray(acc_ned_m_s2, dtype=float),
+                       np.asarray(goal_ned_m, dtype=float), target, target_vel)

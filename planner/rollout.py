@@ -1,0 +1,157 @@
+"""Closed-loop flight of one planner in one simulated world (offline: imports ``sim``).
+
+The loop mirrors the onboard one: at 2 Hz the map source gives the local window, the planner plans from the
+reference state, and the trajectory is sampled into position + velocity + acceleration setpoints at 50 Hz for the
+PX4-like controller, integrated at 100 Hz. The flight ends at the goal, at a collision, or at the time limit.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from planner.observation import Observation, ObservationConfig, build_observation
+from planner.protocol import Planner
+from planner.trajectory import Trajectory
+from sim.dynamics import DynamicsConfig, Multicopter, VehicleState
+from sim.world import World
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    plan_rate_hz: float = field(default=2.0, metadata={"min": 0.5, "max": 20.0})
+    setpoint_rate_hz: float = field(default=50.0, metadata={"min": 2.0, "max": 200.0})
+    record_rate_hz: float = field(default=20.0, metadata={"min": 10.0, "max": 100.0})
+    goal_tolerance_m: float = field(default=0.5, metadata={"min": 0.05})
+    """The flight succeeds when the vehicle centre comes this close to the goal."""
+    time_limit_s: float = field(default=240.0, metadata={"min": 1.0})
+    vehicle_radius_m: float = field(default=0.25, metadata={"min": 0.05})
+    """A collision is the vehicle centre coming closer than this to an obstacle surface."""
+    stray_limit_m: float = field(default=1.0, metadata={"min": 0.1})
+    """If the vehicle is this far from the reference, the next plan starts from the vehicle's own state."""
+
+
+class MapSource(Protocol):
+    """Gives the local occupancy window around the vehicle (ground truth, or the camera's rolling map)."""
+
+    name: str
+
+    def reset(self) -> None: ...
+
+    def window(self, state: VehicleState) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@dataclass
+class EpisodeLog:
+    """What one flight produced: samples at the record rate, events, plan latencies."""
+
+    t: list[float] = field(default_factory=list)
+    pos: list[list[float]] = field(default_factory=list)
+    vel: list[list[float]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    plan_ms: list[float] = field(default_factory=list)
+    outcome: str = "timeout"
+    """'goal', 'collision' or 'timeout'."""
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+
+    def event(self, t: float, kind: str, **detail: Any) -> None:
+        self.events.append({"t": round(float(t), 4), "kind": kind, **detail})
+
+
+StepHook = Callable[[Observation, "Trajectory | None", VehicleState], None]
+
+
+def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: ObservationConfig,
+        ep_cfg: EpisodeConfig, dyn_cfg: DynamicsConfig, seed: int = 0,
+        on_step: StepHook | None = None) -> EpisodeLog:
+    """Fly ``planner`` from the world's start to its goal; returns the log. ``on_step`` sees each plan step."""
+    wall0 = time.perf_counter()
+    log = EpisodeLog()
+    goal = world.goal
+    dyn = Multicopter(dyn_cfg, world.start, seed=seed)
+    planner.reset(goal)
+    sensing.reset()
+    traj = Trajectory.hold(0.0, world.start)
+    steps_per_plan = max(int(round(dyn_cfg.rate_hz / ep_cfg.plan_rate_hz)), 1)
+    sp_every = max(int(round(dyn_cfg.rate_hz / ep_cfg.setpoint_rate_hz)), 1)
+    rec_every = max(int(round(dyn_cfg.rate_hz / ep_cfg.record_rate_hz)), 1)
+    dt = dyn.dt
+    n_step = 0
+    _record(log, dyn)
+    while log.outcome == "timeout" and dyn.t < ep_cfg.time_limit_s - 1e-9:
+        state = dyn.state()
+        ref_pos, ref_vel, ref_acc = traj.state(state.stamp_s)
+        if np.linalg.norm(ref_pos - state.pos_ned_m) > ep_cfg.stray_limit_m:
+            log.event(state.stamp_s, "reanchor", error_m=round(float(np.linalg.norm(ref_pos - state.pos_ned_m)), 3))
+            ref_pos, ref_vel, ref_acc = state.pos_ned_m, state.vel_ned_m_s, state.acc_ned_m_s2
+        o_map, origin = sensing.window(state)
+        obs = build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, goal, obs_cfg)
+        t0 = time.perf_counter()
+        new = planner.plan(obs)
+        log.plan_ms.append((time.perf_counter() - t0) * 1e3)
+        if new is None or not new.is_finite():
+            log.event(state.stamp_s, "no_plan")
+            new = None
+        else:
+            traj = new
+        if on_step is not None:
+            on_step(obs, new, state)
+        # Setpoints for this plan period, sampled at the setpoint rate (held between samples, as PX4 does).
+        ts = state.stamp_s + np.arange(0, steps_per_plan, sp_every) * dt
+        sp_p, sp_v, sp_a = traj.sample(ts, 0), traj.sample(ts, 1), traj.sample(ts, 2)
+        batch = np.empty((steps_per_plan, 6))
+        for k in range(steps_per_plan):
+            j = k // sp_every
+            dyn.step(sp_p[j], sp_v[j], sp_a[j])
+            batch[k, :3] = dyn.pos
+            batch[k, 3:] = dyn.vel
+            n_step += 1
+            if n_step % rec_every == 0:
+                _record(log, dyn)
+        if _check_end(world, log, batch, goal, ep_cfg, dyn, steps_per_plan, n_step, rec_every):
+            break
+    if log.outcome == "timeout":
+        log.event(log.t[-1], "timeout")
+    log.sim_s = log.t[-1]
+    log.wall_s = time.perf_counter() - wall0
+    return log
+
+
+def _record(log: EpisodeLog, dyn: Multicopter) -> None:
+    log.t.append(round(dyn.t, 4))
+    log.pos.append(dyn.pos.tolist())
+    log.vel.append(dyn.vel.tolist())
+
+
+def _check_end(world: World, log: EpisodeLog, batch: np.ndarray, goal: np.ndarray, cfg: EpisodeConfig,
+               dyn: Multicopter, steps: int, n_step: int, rec_every: int) -> bool:
+    """Collision or goal within the last plan period: truncate the record at that physics step."""
+    pos = batch[:, :3]
+    hit = np.nonzero(world.collides(pos, cfg.vehicle_radius_m))[0]
+    at_goal = np.nonzero(np.linalg.norm(pos - goal, axis=1) < cfg.goal_tolerance_m)[0]
+    first_hit = hit[0] if len(hit) else steps
+    first_goal = at_goal[0] if len(at_goal) else steps
+    k = min(first_hit, first_goal)
+    if k >= steps:
+        return False
+    t_end = round((n_step - steps + k + 1) * dyn.dt, 4)
+    # Drop recorded samples after the end and close the record with the exact end sample.
+    while log.t and log.t[-1] > t_end + 1e-9:
+        log.t.pop(), log.pos.pop(), log.vel.pop()
+    if not log.t or log.t[-1] < t_end - 1e-9:
+        log.t.append(t_end)
+        log.pos.append(batch[k, :3].tolist())
+        log.vel.append(batch[k, 3:].tolist())
+    if first_hit <= first_goal:
+        log.outcome = "collision"
+        d, oid = world.nearest(pos[k][None])
+        log.event(t_end, "collision", obstacle=int(oid[0]), clearance_m=round(float(d[0]), 3))
+    else:
+        log.outcome = "goal"
+        log.event(t_end, "goal")
+    return True

@@ -1,0 +1,1 @@
+"""Watchdog, trajectory shield, geofence and failsafe decisions."""

@@ -1,0 +1,1 @@
+"""Simulated worlds, dynamics and sensors for hardware-free runs (offline only)."""

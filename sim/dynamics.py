@@ -1,0 +1,110 @@
+"""Multicopter translational dynamics behind a PX4-like cascaded position controller.
+
+PX4's multicopter position controller (``PositionControl``) turns a position + velocity + acceleration setpoint
+into an acceleration demand: ``vel_sp = vel_ff + Kp_pos (pos_sp - pos)`` (limited), then
+``acc_sp = acc_ff + Kp_vel e_v + Ki_vel int(e_v) - Kd_vel a`` (limited). Attitude and thrust are not simulated; the
+vehicle reaches the demanded acceleration through a first-order lag with a jerk limit, which is what the planner
+sees of them. Integrated at a fixed rate, deterministic for a seed (the optional gust noise is seeded).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DynamicsConfig:
+    rate_hz: float = field(default=100.0, metadata={"min": 100.0, "max": 2000.0})
+    pos_p_xy: float = field(default=0.95, metadata={"min": 0.0})
+    """MPC_XY_P."""
+    pos_p_z: float = field(default=1.0, metadata={"min": 0.0})
+    """MPC_Z_P."""
+    vel_p_xy: float = field(default=1.8, metadata={"min": 0.0})
+    """MPC_XY_VEL_P_ACC."""
+    vel_i_xy: float = field(default=0.4, metadata={"min": 0.0})
+    vel_d_xy: float = field(default=0.2, metadata={"min": 0.0})
+    vel_p_z: float = field(default=4.0, metadata={"min": 0.0})
+    vel_i_z: float = field(default=2.0, metadata={"min": 0.0})
+    vel_d_z: float = field(default=0.0, metadata={"min": 0.0})
+    vel_max_xy_m_s: float = field(default=2.0, metadata={"min": 0.1})
+    vel_max_z_m_s: float = field(default=1.0, metadata={"min": 0.1})
+    acc_max_xy_m_s2: float = field(default=3.0, metadata={"min": 0.1})
+    acc_max_z_m_s2: float = field(default=3.0, metadata={"min": 0.1})
+    jerk_max_m_s3: float = field(default=20.0, metadata={"min": 0.1})
+    tau_s: float = field(default=0.08, metadata={"min": 0.0, "max": 1.0})
+    """Time constant of the attitude/thrust response (acceleration lag)."""
+    drag_per_s: float = field(default=0.1, metadata={"min": 0.0})
+    """Linear drag the controller has to fight (its integrator removes the steady error)."""
+    gust_std_m_s2: float = field(default=0.0, metadata={"min": 0.0})
+    """Std of a random acceleration disturbance (a seeded first-order process); 0 = calm."""
+    gust_tau_s: float = field(default=1.0, metadata={"min": 0.01})
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """The simulated vehicle's state (local NED)."""
+
+    stamp_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    acc_ned_m_s2: np.ndarray
+
+
+class Multicopter:
+    """Point-mass multicopter tracking position/velocity/acceleration setpoints."""
+
+    def __init__(self, cfg: DynamicsConfig, pos_ned_m: np.ndarray, seed: int = 0):
+        self.cfg = cfg
+        self.dt = 1.0 / cfg.rate_hz
+        self.t = 0.0
+        self.pos = np.array(pos_ned_m, dtype=float)
+        self.vel = np.zeros(3)
+        self.acc = np.zeros(3)
+        self._acc_thrust = np.zeros(3)
+        self._acc_cmd = np.zeros(3)
+        self._vel_int = np.zeros(3)
+        self._gust = np.zeros(3)
+        self._rng = np.random.default_rng(seed)
+        self._kp_pos = np.array([cfg.pos_p_xy, cfg.pos_p_xy, cfg.pos_p_z])
+        self._kp_vel = np.array([cfg.vel_p_xy, cfg.vel_p_xy, cfg.vel_p_z])
+        self._ki_vel = np.array([cfg.vel_i_xy, cfg.vel_i_xy, cfg.vel_i_z])
+        self._kd_vel = np.array([cfg.vel_d_xy, cfg.vel_d_xy, cfg.vel_d_z])
+
+    def state(self) -> VehicleState:
+        return VehicleState(self.t, self.pos.copy(), self.vel.copy(), self.acc.copy())
+
+    @staticmethod
+    def _limit_xy_z(v: np.ndarray, max_xy: float, max_z: float) -> np.ndarray:
+        n = float(np.hypot(v[0], v[1]))
+        if n > max_xy:
+            v = v.copy()
+            v[:2] *= max_xy / n
+        if abs(v[2]) > max_z:
+            v = v.copy()
+            v[2] = np.sign(v[2]) * max_z
+        return v
+
+    def step(self, pos_sp: np.ndarray, vel_ff: np.ndarray, acc_ff: np.ndarray) -> None:
+        """Advance one integration step toward the setpoint (all local NED)."""
+        c, dt = self.cfg, self.dt
+        vel_sp = self._limit_xy_z(vel_ff + self._kp_pos * (pos_sp - self.pos), c.vel_max_xy_m_s, c.vel_max_z_m_s)
+        e_v = vel_sp - self.vel
+        acc_sp = acc_ff + self._kp_vel * e_v + self._ki_vel * self._vel_int - self._kd_vel * self._acc_thrust
+        limited = self._limit_xy_z(acc_sp, c.acc_max_xy_m_s2, c.acc_max_z_m_s2)
+        # Anti-windup as in PX4: only integrate while the output is not saturated.
+        if np.allclose(limited, acc_sp):
+            self._vel_int += e_v * dt
+        # Jerk limit on the demand, then the attitude/thrust lag.
+        step_max = c.jerk_max_m_s3 * dt
+        self._acc_cmd += np.clip(limited - self._acc_cmd, -step_max, step_max)
+        alpha = dt / (c.tau_s + dt)
+        self._acc_thrust += alpha * (self._acc_cmd - self._acc_thrust)
+        if c.gust_std_m_s2 > 0.0:
+            beta = dt / c.gust_tau_s
+            self._gust += -beta * self._gust + c.gust_std_m_s2 * np.sqrt(2 * beta) * self._rng.standard_normal(3)
+        self.acc = self._acc_thrust - c.drag_per_s * self.vel + self._gust
+        self.vel += self.acc * dt
+        self.pos += self.vel * dt
+        self.t += dt
