@@ -33,6 +33,8 @@ class EpisodeConfig:
     """A collision is the vehicle centre coming closer than this to an obstacle surface."""
     stray_limit_m: float = field(default=1.0, metadata={"min": 0.1})
     """If the vehicle is this far from the reference, the next plan starts from the vehicle's own state."""
+    yaw_lookahead_s: float = field(default=1.0, metadata={"min": 0.0})
+    """The heading setpoint points at the trajectory this far ahead (the camera looks where the drone goes)."""
 
 
 class MapSource(Protocol):
@@ -52,6 +54,7 @@ class EpisodeLog:
     t: list[float] = field(default_factory=list)
     pos: list[list[float]] = field(default_factory=list)
     vel: list[list[float]] = field(default_factory=list)
+    yaw: list[float] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     plan_ms: list[float] = field(default_factory=list)
     outcome: str = "timeout"
@@ -73,13 +76,14 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
     wall0 = time.perf_counter()
     log = EpisodeLog()
     goal = world.goal
-    dyn = Multicopter(dyn_cfg, world.start, seed=seed)
+    yaw0 = float(np.arctan2(goal[1] - world.start[1], goal[0] - world.start[0]))
+    dyn = Multicopter(dyn_cfg, world.start, seed=seed, yaw_rad=yaw0)
     planner.reset(goal)
     sensing.reset()
     traj = Trajectory.hold(0.0, world.start)
-    steps_per_plan = max(int(round(dyn_cfg.rate_hz / ep_cfg.plan_rate_hz)), 1)
-    sp_every = max(int(round(dyn_cfg.rate_hz / ep_cfg.setpoint_rate_hz)), 1)
-    rec_every = max(int(round(dyn_cfg.rate_hz / ep_cfg.record_rate_hz)), 1)
+    steps_per_plan = max(round(dyn_cfg.rate_hz / ep_cfg.plan_rate_hz), 1)
+    sp_every = max(round(dyn_cfg.rate_hz / ep_cfg.setpoint_rate_hz), 1)
+    rec_every = max(round(dyn_cfg.rate_hz / ep_cfg.record_rate_hz), 1)
     dt = dyn.dt
     n_step = 0
     _record(log, dyn)
@@ -104,12 +108,14 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
         # Setpoints for this plan period, sampled at the setpoint rate (held between samples, as PX4 does).
         ts = state.stamp_s + np.arange(0, steps_per_plan, sp_every) * dt
         sp_p, sp_v, sp_a = traj.sample(ts, 0), traj.sample(ts, 1), traj.sample(ts, 2)
-        batch = np.empty((steps_per_plan, 6))
+        yaw_sp = _heading(traj, state, ep_cfg.yaw_lookahead_s)
+        batch = np.empty((steps_per_plan, 7))
         for k in range(steps_per_plan):
             j = k // sp_every
-            dyn.step(sp_p[j], sp_v[j], sp_a[j])
+            dyn.step(sp_p[j], sp_v[j], sp_a[j], yaw_sp)
             batch[k, :3] = dyn.pos
-            batch[k, 3:] = dyn.vel
+            batch[k, 3:6] = dyn.vel
+            batch[k, 6] = dyn.yaw
             n_step += 1
             if n_step % rec_every == 0:
                 _record(log, dyn)
@@ -122,10 +128,19 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
     return log
 
 
+def _heading(traj: Trajectory, state: VehicleState, lookahead_s: float) -> float | None:
+    """Heading toward the trajectory's point ``lookahead_s`` ahead; None (hold) if that is under 0.2 m away."""
+    ahead = traj.sample(state.stamp_s + lookahead_s)[0] - state.pos_ned_m
+    if np.hypot(ahead[0], ahead[1]) < 0.2:
+        return None
+    return float(np.arctan2(ahead[1], ahead[0]))
+
+
 def _record(log: EpisodeLog, dyn: Multicopter) -> None:
     log.t.append(round(dyn.t, 4))
     log.pos.append(dyn.pos.tolist())
     log.vel.append(dyn.vel.tolist())
+    log.yaw.append(round(dyn.yaw, 5))
 
 
 def _check_end(world: World, log: EpisodeLog, batch: np.ndarray, goal: np.ndarray, cfg: EpisodeConfig,
@@ -142,11 +157,12 @@ def _check_end(world: World, log: EpisodeLog, batch: np.ndarray, goal: np.ndarra
     t_end = round((n_step - steps + k + 1) * dyn.dt, 4)
     # Drop recorded samples after the end and close the record with the exact end sample.
     while log.t and log.t[-1] > t_end + 1e-9:
-        log.t.pop(), log.pos.pop(), log.vel.pop()
+        log.t.pop(), log.pos.pop(), log.vel.pop(), log.yaw.pop()
     if not log.t or log.t[-1] < t_end - 1e-9:
         log.t.append(t_end)
         log.pos.append(batch[k, :3].tolist())
-        log.vel.append(batch[k, 3:].tolist())
+        log.vel.append(batch[k, 3:6].tolist())
+        log.yaw.append(round(float(batch[k, 6]), 5))
     if first_hit <= first_goal:
         log.outcome = "collision"
         d, oid = world.nearest(pos[k][None])

@@ -40,6 +40,10 @@ class DynamicsConfig:
     gust_std_m_s2: float = field(default=0.0, metadata={"min": 0.0})
     """Std of a random acceleration disturbance (a seeded first-order process); 0 = calm."""
     gust_tau_s: float = field(default=1.0, metadata={"min": 0.01})
+    yaw_p: float = field(default=2.8, metadata={"min": 0.0})
+    """MC_YAW_P: yaw error to yaw rate."""
+    yaw_rate_max_rad_s: float = field(default=0.785, metadata={"min": 0.01})
+    """MPC_YAWRAUTO_MAX (45 deg/s)."""
 
 
 @dataclass(frozen=True)
@@ -50,12 +54,14 @@ class VehicleState:
     pos_ned_m: np.ndarray
     vel_ned_m_s: np.ndarray
     acc_ned_m_s2: np.ndarray
+    yaw_rad: float = 0.0
+    """Heading, from north toward east. Roll and pitch are not simulated (the vehicle stays level)."""
 
 
 class Multicopter:
     """Point-mass multicopter tracking position/velocity/acceleration setpoints."""
 
-    def __init__(self, cfg: DynamicsConfig, pos_ned_m: np.ndarray, seed: int = 0):
+    def __init__(self, cfg: DynamicsConfig, pos_ned_m: np.ndarray, seed: int = 0, yaw_rad: float = 0.0):
         self.cfg = cfg
         self.dt = 1.0 / cfg.rate_hz
         self.t = 0.0
@@ -63,6 +69,7 @@ class Multicopter:
         self.vel = np.zeros(3)
         self.acc = np.zeros(3)
         self._acc_thrust = np.zeros(3)
+        self.yaw = float(yaw_rad)
         self._acc_cmd = np.zeros(3)
         self._vel_int = np.zeros(3)
         self._gust = np.zeros(3)
@@ -73,7 +80,7 @@ class Multicopter:
         self._kd_vel = np.array([cfg.vel_d_xy, cfg.vel_d_xy, cfg.vel_d_z])
 
     def state(self) -> VehicleState:
-        return VehicleState(self.t, self.pos.copy(), self.vel.copy(), self.acc.copy())
+        return VehicleState(self.t, self.pos.copy(), self.vel.copy(), self.acc.copy(), self.yaw)
 
     @staticmethod
     def _limit_xy_z(v: np.ndarray, max_xy: float, max_z: float) -> np.ndarray:
@@ -86,9 +93,13 @@ class Multicopter:
             v[2] = np.sign(v[2]) * max_z
         return v
 
-    def step(self, pos_sp: np.ndarray, vel_ff: np.ndarray, acc_ff: np.ndarray) -> None:
-        """Advance one integration step toward the setpoint (all local NED)."""
+    def step(self, pos_sp: np.ndarray, vel_ff: np.ndarray, acc_ff: np.ndarray, yaw_sp: float | None = None) -> None:
+        """Advance one integration step toward the setpoint (all local NED; ``yaw_sp`` None holds the heading)."""
         c, dt = self.cfg, self.dt
+        if yaw_sp is not None:
+            err = (yaw_sp - self.yaw + np.pi) % (2 * np.pi) - np.pi
+            rate = float(np.clip(c.yaw_p * err, -c.yaw_rate_max_rad_s, c.yaw_rate_max_rad_s))
+            self.yaw = (self.yaw + rate * dt + np.pi) % (2 * np.pi) - np.pi
         vel_sp = self._limit_xy_z(vel_ff + self._kp_pos * (pos_sp - self.pos), c.vel_max_xy_m_s, c.vel_max_z_m_s)
         e_v = vel_sp - self.vel
         acc_sp = acc_ff + self._kp_vel * e_v + self._ki_vel * self._vel_int - self._kd_vel * self._acc_thrust

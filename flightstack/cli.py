@@ -1,0 +1,185 @@
+"""The `flightstack` command line. Bad input is one line on stderr naming the problem, exit code 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from flightstack.config import ConfigError
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad command-line input; printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        # argparse prints the whole usage block; one line that names the problem is easier to act on.
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def _csv(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="flightstack", description="DT local planner: simulation, evaluation and the onboard stack.")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+
+    ev = sub.add_parser("eval", help="fly planners in simulated worlds and write the paper's tables")
+    ev.add_argument("--planners", default="medial,ego,safe-ego,vigo", help="comma-separated planner names")
+    ev.add_argument("--suite", default="both", help="grid, random or both")
+    ev.add_argument("--episodes", type=int, default=5, help="worlds per suite (world i from seed + i)")
+    ev.add_argument("--seed", type=int, default=1000)
+    ev.add_argument("--out", required=True, help="output directory")
+    ev.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ev.add_argument("--sensing", default="oracle", help="oracle (ground-truth window) or camera (simulated D455)")
+    ev.add_argument("--sim-config", default=None, help="sim YAML (default config/sim.yaml)")
+    ev.add_argument("--planners-config", default=None, help="planners YAML (default config/planners.yaml)")
+    ev.add_argument("--no-progress", action="store_true")
+
+    sm = sub.add_parser("sim", help="the main job: one simulated flight, summary and plot")
+    sm.add_argument("--planner", default="medial")
+    sm.add_argument("--suite", default="grid")
+    sm.add_argument("--seed", type=int, default=1000)
+    sm.add_argument("--sensing", default="oracle")
+    sm.add_argument("--out", default="runs/sim")
+
+    bn = sub.add_parser("bench", help="speed figures as JSON")
+    bn.add_argument("what", choices=["planners", "perception"])
+    bn.add_argument("--steps", type=int, default=60, help="samples per figure")
+    return p
+
+
+def _check_out_dir(out: Path) -> None:
+    """Fail before anything is written if ``out`` cannot hold results. A probe file is created and removed;
+    a directory made only for probing is removed again, so a failed check leaves nothing behind."""
+    existed = out.exists()
+    if existed and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a directory")
+    made = []
+    try:
+        for parent in reversed([out, *out.parents]):
+            if not parent.exists():
+                parent.mkdir()
+                made.append(parent)
+        probe = out / ".write-probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        for d in reversed(made):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+        raise UsageError(f"--out {out}: not writable ({exc.strerror or exc})") from None
+    for d in reversed(made):
+        d.rmdir()
+
+
+def _validate_eval(args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    from flightstack.planners import EXPERT_NAMES, SENSING_NAMES
+    from sim.worlds import SUITES
+
+    planners = _csv(args.planners)
+    if not planners:
+        raise UsageError("--planners: give at least one planner")
+    for name in planners:
+        if name not in EXPERT_NAMES:
+            raise UsageError(f"--planners: unknown planner {name!r} (choose from {', '.join(EXPERT_NAMES)})")
+    if len(set(planners)) != len(planners):
+        raise UsageError("--planners: a planner is named twice")
+    if args.suite == "both":
+        suites = list(SUITES)
+    elif args.suite in SUITES:
+        suites = [args.suite]
+    else:
+        raise UsageError(f"--suite: unknown suite {args.suite!r} (choose from grid, random, both)")
+    if args.episodes < 1:
+        raise UsageError(f"--episodes: must be at least 1, got {args.episodes}")
+    if args.workers < 1:
+        raise UsageError(f"--workers: must be at least 1, got {args.workers}")
+    if args.sensing not in SENSING_NAMES:
+        raise UsageError(f"--sensing: unknown sensing {args.sensing!r} (choose from {', '.join(SENSING_NAMES)})")
+    return planners, suites
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from flightstack.evaluation import run_eval
+    from flightstack.planners import load_planners_config
+    from flightstack.settings import load_sim_config
+
+    planners, suites = _validate_eval(args)
+    sim = load_sim_config(args.sim_config)
+    pcfg = load_planners_config(args.planners_config)
+    out = Path(args.out)
+    _check_out_dir(out)
+    command = "flightstack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    results = run_eval(planners, suites, args.episodes, args.seed, out, args.workers, args.sensing, sim, pcfg,
+                       command=command, progress=not args.no_progress)
+    print((out / "table.md").read_text())
+    print(f"results: {out / 'results.json'}  plots: {out / 'plots'}")
+    return 0 if results["complete"] else 1
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from flightstack.evaluation import run_eval
+    from flightstack.planners import EXPERT_NAMES, SENSING_NAMES, load_planners_config
+    from flightstack.settings import load_sim_config
+    from sim.worlds import SUITES
+
+    if args.planner not in EXPERT_NAMES:
+        raise UsageError(f"--planner: unknown planner {args.planner!r} (choose from {', '.join(EXPERT_NAMES)})")
+    if args.suite not in SUITES:
+        raise UsageError(f"--suite: unknown suite {args.suite!r} (choose from {', '.join(SUITES)})")
+    if args.sensing not in SENSING_NAMES:
+        raise UsageError(f"--sensing: unknown sensing {args.sensing!r} (choose from {', '.join(SENSING_NAMES)})")
+    out = Path(args.out)
+    _check_out_dir(out)
+    results = run_eval([args.planner], [args.suite], 1, args.seed, out, 1, args.sensing, load_sim_config(),
+                       load_planners_config(), command="flightstack sim", progress=False)
+    ep = next(e for e in results["episodes"] if e["planner"] == args.planner)
+    keys = ("outcome", "flight_dist_m", "flight_time_s", "avg_vel_m_s", "min_clearance_m", "obs_count",
+            "plan_ms_mean", "realtime_factor")
+    print(json.dumps({"planner": args.planner, "suite": args.suite, "seed": args.seed,
+                      **{k: ep[k] for k in keys}}, indent=2))
+    print(f"plot: {out / 'plots' / f'{args.suite}-{args.seed}.png'}")
+    return 0 if ep["success"] else 1
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    if args.steps < 1:
+        raise UsageError(f"--steps: must be at least 1, got {args.steps}")
+    if args.what == "planners":
+        from flightstack.bench import bench_planners
+
+        figures = bench_planners(args.steps)
+    else:
+        from perception.bench import bench_perception
+
+        figures = bench_perception(args.steps)
+    print(json.dumps(figures, indent=2))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
+    args = build_parser().parse_args(argv)
+    handlers = {"eval": cmd_eval, "sim": cmd_sim, "bench": cmd_bench}
+    try:
+        return handlers[args.cmd](args)
+    except (UsageError, ConfigError) as exc:
+        print(f"flightstack {args.cmd}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
