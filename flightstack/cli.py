@@ -53,6 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--sensing", default="oracle")
     sm.add_argument("--out", default="runs/sim")
 
+    from flightstack.learn_cmds import add_parsers
+
+    add_parsers(sub)
+
     bn = sub.add_parser("bench", help="speed figures as JSON")
     bn.add_argument("what", choices=["planners", "perception"])
     bn.add_argument("--steps", type=int, default=60, help="samples per figure")
@@ -171,12 +175,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from flightstack.learn_cmds import LearnUsageError, cmd_collect, cmd_train
+
     os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
     args = build_parser().parse_args(argv)
-    handlers = {"eval": cmd_eval, "sim": cmd_sim, "bench": cmd_bench}
+    handlers = {"eval": cmd_eval, "sim": cmd_sim, "bench": cmd_bench, "collect": cmd_collect, "train": cmd_train}
     try:
         return handlers[args.cmd](args)
-    except (UsageError, ConfigError) as exc:
+    except (UsageError, LearnUsageError, ConfigError) as exc:
         print(f"flightstack {args.cmd}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
 

@@ -75,7 +75,7 @@ def plot_worlds(rows: list[dict[str, Any]], sim: SimConfig, out_dir: Path) -> li
     for (suite, seed), rs in sorted(by_world.items()):
         world = World(make_world(suite, seed, sim.worlds))
         paths = [np.asarray(r["_pos"]) for r in rs]
-        pts = np.vstack(paths + [world.start[None], world.goal[None]])
+        pts = np.vstack([*paths, world.start[None], world.goal[None]])
         lo, hi = pts[:, :2].min(axis=0) - 3.0, pts[:, :2].max(axis=0) + 3.0
         fig, ax = plt.subplots(figsize=(10, 10 * (hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-6) * 0.9 + 1.5))
         for _, outline in world.footprints():

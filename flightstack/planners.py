@@ -5,10 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from planner.experts.vigo import VigoConfig, VigoPlanner
+
 from flightstack.config import CONFIG_DIR, load
 from planner.experts.ego import SAFE_EGO_CONFIG, EgoConfig, EgoPlanner
 from planner.experts.medial import MedialConfig, MedialPlanner
-from planner.experts.vigo import VigoConfig, VigoPlanner
 from planner.observation import ObservationConfig
 from planner.protocol import Planner
 from planner.rollout import MapSource

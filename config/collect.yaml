@@ -1,0 +1,8 @@
+# `flightstack collect`: which experts fly, how often the world changes, how actions are fitted.
+per_world: 100              # trajectories per world before a new world (the paper: 100)
+experts: [medial, ego, vigo, safe-ego]   # round robin over trajectories
+horizon_s: 2.0              # the action quintic's horizon (the seed authors' 2.0 s)
+fit_samples: 20             # samples of the executed reference the action is fitted to
+lateral_spread_m: 8.0       # start and goal within +-8 m of the world's centre line
+endpoint_clearance_m: 1.0
+flip_probability: 0.5       # half of the trajectories fly the world the other way

@@ -1,0 +1,33 @@
+# `flightstack train`: phase 1 autoencoder, phase 2 Decision Transformer (sizes after the seed authors' code,
+# widths sized for a 2-core CPU budget of 60 minutes; see docs/decisions.md).
+seed: 0
+n_step: 2                   # N-step RTG (the paper's N = 2); null = whole-episode return-to-go
+val_fraction: 0.15          # fraction of worlds held out for validation
+rtg_scale: 100.0            # reward cells per RTG unit
+action_length_m: 1.6        # coefficient normalization length (0.8 m/s x 2 s)
+threads: 2
+checkpoint_every: 1000
+ae:
+  channels: [8, 16, 32]
+  latent_dim: 128
+  patch: [2, 4, 4]
+ae_train:
+  steps: 3000
+  batch: 64
+  lr: 0.001
+  pos_weight: 4.0
+  val_every: 250
+dt:
+  embed_dim: 128
+  n_layer: 3
+  n_head: 4
+  context_len: 10
+  dropout: 0.1
+dt_train:
+  steps: 20000
+  batch: 64
+  lr: 0.0001
+  weight_decay: 0.0001
+  warmup_steps: 1000
+  grad_clip: 0.25
+  val_every: 500

@@ -1,0 +1,148 @@
+"""Running `flightstack collect`: local worker processes by default, or a Ray cluster with ``--ray ADDRESS``.
+
+Workers fly trajectories and return their encoded records; only this process writes files (atomically), so a
+cluster needs no shared filesystem and an interrupted run keeps every trajectory it finished. Re-running the same
+command resumes: trajectories already on disk are skipped. A different command on the same directory is refused.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from flightstack.config import to_dict
+from flightstack.planners import PlannersConfig, make_planner, make_sensing
+from flightstack.settings import SimConfig
+from planner.collect import CollectConfig, TrajectoryJob, draw_endpoints, fit_actions, plan_jobs
+from planner.dataset import TRAJ_DIR, TrajectoryRecord, build_manifest, encode, pack_maps, write_bytes_atomic
+from planner.observation import Observation
+from planner.reward import reward
+from planner.trajectory import Trajectory
+
+SETTINGS_FILE = "collect.json"
+
+
+class CollectError(Exception):
+    """The data directory or the cluster cannot be used; the message says what to do."""
+
+
+def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig) -> tuple[str, bytes, dict]:
+    """Fly one expert trajectory; returns (name, encoded record, summary)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from planner.rollout import fly
+    from sim.world import World
+    from sim.worlds import make_world
+
+    spec = make_world(job.suite, job.world_seed, sim.worlds)
+    start, goal = draw_endpoints(World(spec), job, cfg, sim.worlds.layout)
+    world = World(dataclasses.replace(spec, start_ned_m=tuple(start), goal_ned_m=tuple(goal)))
+    steps: list[Observation] = []
+    plans: list[Trajectory] = [Trajectory.hold(0.0, world.start)]
+
+    def record(obs: Observation, traj: Trajectory | None, _state: Any) -> None:
+        steps.append(obs)
+        if traj is not None:
+            plans.append(traj)
+
+    sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
+    log = fly(world, make_planner(job.expert, pcfg), sensing, sim.observation, sim.episode, sim.dynamics,
+              seed=job.index, on_step=record)
+    maps = np.stack([o.o_map for o in steps])
+    done = np.zeros(len(steps), bool)
+    done[-1] = True
+    meta = {"index": job.index, "suite": job.suite, "world_seed": job.world_seed, "expert": job.expert,
+            "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
+            "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
+            "horizon_s": cfg.horizon_s}
+    rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]),
+                           fit_actions(steps, plans, cfg), np.array([reward(m) for m in maps]), done,
+                           np.array([o.stamp_s for o in steps]), np.stack([o.pos_ned_m for o in steps]))
+    return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
+                                   "wall_s": log.wall_s}
+
+
+def _settings(suites: list[str], seed: int, sensing: str, cfg: CollectConfig, sim: SimConfig,
+              pcfg: PlannersConfig) -> dict[str, Any]:
+    return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": to_dict(sim),
+            "planners": to_dict(pcfg)}
+
+
+def prepare(out: Path, settings: dict[str, Any]) -> None:
+    """Create ``out`` or check that it was collected with the same settings (then the run resumes)."""
+    path = out / SETTINGS_FILE
+    if path.exists():
+        before = json.loads(path.read_text())
+        if before != settings:
+            diff = sorted(k for k in set(before) | set(settings) if before.get(k) != settings.get(k))
+            raise CollectError(f"{out} was collected with other settings ({', '.join(diff)} differ); "
+                               "use a new --out or the original command")
+        return
+    (out / TRAJ_DIR).mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(path, json.dumps(settings, indent=1, sort_keys=True).encode())
+
+
+def _local(jobs: list[TrajectoryJob], workers: int, args: tuple) -> Iterator[tuple[str, bytes, dict]]:
+    if workers <= 1:
+        for job in jobs:
+            yield fly_job(job, *args)
+        return
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        for fut in as_completed([pool.submit(fly_job, job, *args) for job in jobs]):
+            yield fut.result()
+
+
+def _ray(jobs: list[TrajectoryJob], address: str, args: tuple) -> Iterator[tuple[str, bytes, dict]]:
+    try:
+        import ray
+    except ImportError:
+        raise CollectError("--ray needs Ray: pip install 'flightstack[cluster]'") from None
+    try:
+        ray.init(address=None if address == "local" else address, include_dashboard=False,
+                 log_to_driver=False, ignore_reinit_error=True,
+                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0"}})
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise CollectError(f"--ray {address}: cannot connect ({exc})") from None
+    remote = ray.remote(fly_job)
+    refs = [remote.remote(job, *args) for job in jobs]
+    try:
+        while refs:
+            done, refs = ray.wait(refs, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        ray.shutdown()
+
+
+def collect(n: int, suites: list[str], out: Path, seed: int, sensing: str, workers: int, cfg: CollectConfig,
+            sim: SimConfig, pcfg: PlannersConfig, ray_address: str | None = None,
+            progress: bool = True) -> dict[str, Any]:
+    """Collect ``n`` trajectories into ``out`` (resuming), then write the manifest."""
+    settings = _settings(suites, seed, sensing, cfg, sim, pcfg)
+    prepare(out, settings)
+    jobs = plan_jobs(n, suites, seed, sensing, cfg)
+    todo = [j for j in jobs if not (out / TRAJ_DIR / f"{j.name}.npz").exists()]
+    if len(todo) < len(jobs):
+        print(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} trajectories already collected", file=sys.stderr)
+    args = (sim, pcfg, cfg)
+    stream = _ray(todo, ray_address, args) if ray_address else _local(todo, workers, args)
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="collect", unit="traj", disable=not progress,
+               file=sys.stderr)
+    outcomes: dict[str, int] = {}
+    try:
+        for name, data, summary in stream:
+            write_bytes_atomic(out / TRAJ_DIR / f"{name}.npz", data)
+            outcomes[summary["outcome"]] = outcomes.get(summary["outcome"], 0) + 1
+            bar.set_postfix(outcomes)
+            bar.update()
+    finally:
+        bar.close()
+    return build_manifest(out, settings)

@@ -1,0 +1,97 @@
+"""`flightstack collect` and `flightstack train`: the learned planner's data and training commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+from flightstack.config import CONFIG_DIR, load
+
+
+class LearnUsageError(Exception):
+    """Bad input for collect/train (printed as one line, exit code 2)."""
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    co = sub.add_parser("collect", help="fly the experts and record DT training data")
+    co.add_argument("--suite", default="grid,random", help="comma-separated: grid, random")
+    co.add_argument("--trajectories", type=int, required=True)
+    co.add_argument("--out", required=True, help="data directory (re-running the same command resumes)")
+    co.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    co.add_argument("--sensing", default="camera", help="camera (default: what the drone will see) or oracle")
+    co.add_argument("--seed", type=int, default=0, help="world w has seed + w (training range: 0-799999)")
+    co.add_argument("--ray", default=None, metavar="ADDRESS",
+                    help="spread work over a Ray cluster ('local' starts one)")
+    co.add_argument("--config", default=None, help="collect YAML (default config/collect.yaml)")
+    co.add_argument("--no-progress", action="store_true")
+
+    tr = sub.add_parser("train", help="train the autoencoder and the DT, export ONNX and the model card")
+    tr.add_argument("--data", required=True)
+    tr.add_argument("--out", required=True, help="model directory, e.g. models/NAME")
+    tr.add_argument("--config", default=None, help="training YAML (default config/train.yaml)")
+    tr.add_argument("--no-progress", action="store_true")
+
+
+HELD_OUT_SEED_MIN = 900_000
+"""World seeds from here on are held out: never collected, never used for tuning (see docs/results.md)."""
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    from flightstack.collection import CollectError, collect
+    from flightstack.planners import EXPERT_NAMES, SENSING_NAMES, load_planners_config
+    from flightstack.settings import load_sim_config
+    from planner.collect import CollectConfig
+    from sim.worlds import SUITES
+
+    suites = [s.strip() for s in args.suite.split(",") if s.strip()]
+    bad = [s for s in suites if s not in SUITES]
+    if not suites or bad:
+        raise LearnUsageError(f"--suite: unknown suite {bad[0] if bad else ''!r} (choose from grid, random)")
+    if args.trajectories < 1:
+        raise LearnUsageError(f"--trajectories: must be at least 1, got {args.trajectories}")
+    if args.workers < 1:
+        raise LearnUsageError(f"--workers: must be at least 1, got {args.workers}")
+    if args.sensing not in SENSING_NAMES:
+        raise LearnUsageError(f"--sensing: unknown sensing {args.sensing!r} (choose from {', '.join(SENSING_NAMES)})")
+    cfg = load(CollectConfig, args.config or CONFIG_DIR / "collect.yaml")
+    unknown = [e for e in cfg.experts if e not in EXPERT_NAMES]
+    if unknown:
+        raise LearnUsageError(f"collect config: unknown expert {unknown[0]!r} (choose from {', '.join(EXPERT_NAMES)})")
+    last_world = args.seed + (args.trajectories - 1) // cfg.per_world
+    if last_world >= HELD_OUT_SEED_MIN:
+        raise LearnUsageError(f"--seed: worlds {args.seed}..{last_world} reach the held-out range "
+                              f"(>= {HELD_OUT_SEED_MIN}); collect from a lower seed")
+    t0 = time.perf_counter()
+    try:
+        manifest = collect(args.trajectories, suites, Path(args.out), args.seed, args.sensing, args.workers, cfg,
+                           load_sim_config(), load_planners_config(), ray_address=args.ray,
+                           progress=not args.no_progress)
+    except CollectError as exc:
+        raise LearnUsageError(str(exc)) from None
+    summary = {k: manifest[k] for k in ("trajectories", "steps", "bytes_per_step", "digest")}
+    summary["wall_s"] = round(time.perf_counter() - t0, 1)
+    summary["per_expert"] = {e: {k: v for k, v in s.items() if k in ("trajectories", "steps", "successes",
+                                                                        "collisions")}
+                             for e, s in manifest["per_expert"].items()}
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from planner.train import TrainConfig, train
+
+    data = Path(args.data)
+    if not (data / "manifest.json").exists():
+        raise LearnUsageError(f"--data {data}: no manifest.json (make one with `flightstack collect`)")
+    cfg = load(TrainConfig, args.config or CONFIG_DIR / "train.yaml")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = train(data, out, cfg, progress=not args.no_progress)
+    card = result.pop("card")
+    print(json.dumps({"model": str(out), "train_wall_s": result["train_wall_s"], "rtg_range": card["rtg_range"],
+                      "rtg_default": card["rtg_default"], "parity": card["parity"],
+                      "ae_final": result["ae_final"], "dt_final": result["dt_final"]}, indent=2))
+    return 0

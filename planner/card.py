@@ -1,0 +1,95 @@
+"""The model card: a JSON file beside the ONNX files that says everything the runtime needs (no torch here).
+
+Loading a card checks it against the files it describes — presence, SHA-256, and the input shapes the ONNX
+graphs declare — so a model directory that was edited or half-copied fails at load, not in flight.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+CARD_FILE = "card.json"
+CARD_FORMAT = "flightstack-dt-card/1"
+REQUIRED = ("format", "files", "onnx_sha256", "obs_shape", "map_res_m", "latent_dim", "context_len", "target_dim",
+            "action_dim", "action_norm", "target_norm", "rtg_scale", "rtg_norm", "n_step", "horizon_s", "rtg_range",
+            "rtg_default", "data_digest")
+
+
+class CardError(ValueError):
+    """The model directory is not usable; the message names the file and what to do."""
+
+
+@dataclass(frozen=True)
+class ModelCard:
+    root: Path
+    data: dict[str, Any]
+
+    def __getitem__(self, key: str) -> Any:
+        return self.data[key]
+
+    def path(self, which: str) -> Path:
+        return self.root / self.data["files"][which]
+
+    @property
+    def rtg_range(self) -> tuple[float, float]:
+        lo, hi = self.data["rtg_range"]
+        return float(lo), float(hi)
+
+
+def sha256_of(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def expected_inputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
+    """The input names and shapes each graph must declare (batch 1, fixed context)."""
+    k = card["context_len"]
+    return {"encoder": {"o_map": [1, *card["obs_shape"]]},
+            "dt": {"rtg": [1, k, 1], "latent": [1, k, card["latent_dim"]], "target": [1, k, card["target_dim"]],
+                   "action": [1, k, card["action_dim"]], "mask": [1, k]}}
+
+
+def load_card(model_dir: Path | str, check_graphs: bool = True) -> ModelCard:
+    """Read and validate ``model_dir/card.json``; raises :class:`CardError` naming the problem."""
+    root = Path(model_dir)
+    path = root / CARD_FILE
+    if not path.exists():
+        raise CardError(f"{path}: no model card (train and export a model with `flightstack train`)")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CardError(f"{path}: not valid JSON ({exc})") from None
+    missing = [k for k in REQUIRED if k not in data]
+    if missing:
+        raise CardError(f"{path}: missing {', '.join(missing)}")
+    if data["format"] != CARD_FORMAT:
+        raise CardError(f"{path}: format {data['format']!r}, this runtime reads {CARD_FORMAT!r}")
+    card = ModelCard(root, data)
+    for which in ("encoder", "dt"):
+        f = card.path(which)
+        if not f.exists():
+            raise CardError(f"{path}: {which} file {f.name} is missing from {root}")
+        digest = sha256_of(f)
+        if digest != data["onnx_sha256"][which]:
+            raise CardError(f"{path}: {f.name} does not match the card (sha256 {digest[:12]}…, card says "
+                            f"{data['onnx_sha256'][which][:12]}…); the file changed after export — re-export")
+    if check_graphs:
+        _check_graphs(card)
+    return card
+
+
+def _check_graphs(card: ModelCard) -> None:
+    import onnxruntime as ort
+
+    for which, inputs in expected_inputs(card.data).items():
+        try:
+            sess = ort.InferenceSession(str(card.path(which)), providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for corrupt graphs
+            raise CardError(f"{card.path(which)}: not a loadable ONNX graph ({exc})") from None
+        declared = {i.name: list(i.shape) for i in sess.get_inputs()}
+        if declared != inputs:
+            raise CardError(f"{card.root / CARD_FILE}: {card.path(which).name} declares inputs {declared}, "
+                            f"the card implies {inputs}")

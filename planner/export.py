@@ -1,0 +1,109 @@
+"""ONNX export of the encoder and the DT, the model card, and the torch ↔ onnxruntime parity check."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import logging
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from planner.card import CARD_FILE, CARD_FORMAT, sha256_of
+from planner.dt_model import DecisionTransformer, MapEncoder
+from planner.train_data import Normalization, StepData, windows
+
+DT_INPUTS = ("rtg", "latent", "target", "action", "mask")
+
+
+def _export(module: torch.nn.Module, args: tuple, path: Path, inputs: list[str], outputs: list[str]) -> None:
+    logging.getLogger("torch.onnx").setLevel(logging.ERROR)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module, args, str(path), input_names=inputs, output_names=outputs, dynamo=True,
+                          verbose=False, external_data=False)
+
+
+def dt_example(data: StepData, latents: np.ndarray, norm: Normalization, end: int, k: int) -> tuple[np.ndarray, ...]:
+    """DT inputs (batch 1) of the window ending at step ``end`` of the dataset."""
+    idx, mask = windows(data, np.array([end]), k)
+    rtg = norm.rtg_in(data.rtg_raw[idx] / norm.rtg_scale)[..., None]
+    return (rtg, latents[idx], norm.target_in(data.target[idx]), norm.action_in(data.action[idx]), mask)
+
+
+def parity(enc: MapEncoder, model: DecisionTransformer, enc_path: Path, dt_path: Path,
+           samples: list[tuple[np.ndarray, tuple[np.ndarray, ...]]]) -> dict[str, float]:
+    """Max |torch − onnxruntime| over (o_map, dt inputs) samples, for each graph."""
+    import onnxruntime as ort
+
+    s_enc = ort.InferenceSession(str(enc_path), providers=["CPUExecutionProvider"])
+    s_dt = ort.InferenceSession(str(dt_path), providers=["CPUExecutionProvider"])
+    err_enc = err_dt = 0.0
+    with torch.no_grad():
+        for o_map, dt_in in samples:
+            ref = enc(torch.from_numpy(o_map)).numpy()
+            err_enc = max(err_enc, float(np.abs(s_enc.run(None, {"o_map": o_map})[0] - ref).max()))
+            ref = model(*(torch.from_numpy(a) for a in dt_in)).numpy()
+            got = s_dt.run(None, dict(zip(DT_INPUTS, dt_in)))[0]
+            err_dt = max(err_dt, float(np.abs(got - ref).max()))
+    return {"encoder_max_abs_err": err_enc, "dt_max_abs_err": err_dt}
+
+
+def random_samples(obs_shape: tuple, k: int, latent_dim: int, n: int, seed: int) -> list:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        o_map = (rng.random((1, *obs_shape)) < 0.05).astype(np.float32)
+        mask = np.ones((1, k), np.float32)
+        mask[0, : rng.integers(0, k)] = 0.0
+        dt_in = (rng.normal(size=(1, k, 1)).astype(np.float32), rng.normal(size=(1, k, latent_dim)).astype(np.float32),
+                 rng.normal(size=(1, k, 12)).astype(np.float32),
+                 rng.uniform(-1, 1, size=(1, k, 9)).astype(np.float32), mask)
+        out.append((o_map, dt_in))
+    return out
+
+
+def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalization, data: StepData, tr: np.ndarray,
+                 latents: np.ndarray, cfg: Any, out: Path, training: dict[str, Any]) -> dict[str, Any]:
+    """Write encoder.onnx, dt.onnx and card.json into ``out``; verify parity on random and dataset inputs."""
+    from flightstack.config import to_dict
+
+    k = cfg.dt.context_len
+    enc.eval()
+    model.eval()
+    enc_path, dt_path = out / "encoder.onnx", out / "dt.onnx"
+    example_map = data.maps(np.array([tr[0]]))
+    _export(enc, (torch.from_numpy(example_map),), enc_path, ["o_map"], ["latent"])
+    example = tuple(torch.from_numpy(a) for a in dt_example(data, latents, norm, int(tr[0]), k))
+    _export(model, example, dt_path, list(DT_INPUTS), ["action_pred"])
+    rng = np.random.default_rng(cfg.seed)
+    picks = rng.choice(data.n_steps, size=min(16, data.n_steps), replace=False)
+    samples = [(data.maps(np.array([i])), dt_example(data, latents, norm, int(i), k)) for i in picks]
+    checks = {"random": parity(enc, model, enc_path, dt_path,
+                               random_samples(data.obs_shape, k, cfg.ae.latent_dim, 8, cfg.seed)),
+              "dataset": parity(enc, model, enc_path, dt_path, samples)}
+    rtg_user = data.rtg_raw[tr] / norm.rtg_scale
+    card = {
+        "format": CARD_FORMAT,
+        "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "files": {"encoder": enc_path.name, "dt": dt_path.name},
+        "onnx_sha256": {"encoder": sha256_of(enc_path), "dt": sha256_of(dt_path)},
+        "obs_shape": list(data.obs_shape), "map_res_m": float(training.get("map_res_m", 0.1)),
+        "latent_dim": cfg.ae.latent_dim, "context_len": k, "target_dim": cfg.dt.target_dim,
+        "action_dim": cfg.dt.action_dim,
+        "action_norm": {"horizon_s": norm.horizon_s, "length_m": norm.action_length_m,
+                        "scale": norm.action_scale.tolist(), "layout": "a3,a4,a5 for x, then y, then z"},
+        "target_norm": {"mean": norm.target_mean.tolist(), "std": norm.target_std.tolist()},
+        "rtg_scale": norm.rtg_scale, "rtg_norm": norm.rtg_norm,
+        "rtg_units": f"N-step return in occupied cells within delta, divided by {norm.rtg_scale:g}",
+        "n_step": cfg.n_step if cfg.n_step is not None else "episode", "horizon_s": norm.horizon_s,
+        "rtg_range": [round(float(rtg_user.min()), 4), round(float(rtg_user.max()), 4)],
+        "rtg_default": round(float(np.median(rtg_user)), 4),
+        "data_digest": data.digest, "parity": checks, "train_config": to_dict(cfg), "training": training,
+        "evaluation": None,
+    }
+    (out / CARD_FILE).write_text(json.dumps(card, indent=1))
+    return card

@@ -1,0 +1,126 @@
+"""The onboard DT planner: onnxruntime only (no torch), driven entirely by the model card.
+
+Each 2 Hz step encodes the new map once (the context keeps latents, never maps), appends (RTG, latent, target)
+to the K-step context, runs the DT and turns the predicted a3..a5 into a quintic from the observation's reference
+state. The RTG can change at any step (an RC knob, a QGC parameter, a mid-flight switch); values outside the
+training range are clamped, with one warning per new out-of-range request. A non-finite output gives no plan,
+so the fallback takes over.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from planner import quintic
+from planner.card import ModelCard, load_card
+from planner.observation import Observation
+from planner.train_data import Normalization
+from planner.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+
+def _session(path: Path, threads: int):  # -> onnxruntime.InferenceSession
+    os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    so.inter_op_num_threads = 1
+    # At 2 Hz a spinning thread pool burns a core for nothing (17 % → 2 % idle CPU measured).
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+
+
+def normalization_from_card(card: ModelCard) -> Normalization:
+    return Normalization(np.asarray(card["target_norm"]["mean"], float), np.asarray(card["target_norm"]["std"], float),
+                         float(card["action_norm"]["length_m"]), np.asarray(card["action_norm"]["scale"], float),
+                         float(card["action_norm"]["horizon_s"]), float(card["rtg_scale"]), float(card["rtg_norm"]))
+
+
+class DTPlanner:
+    """Decision Transformer planner (implements :class:`planner.protocol.Planner`)."""
+
+    name = "dt"
+
+    def __init__(self, model_dir: Path | str, rtg: float | None = None, threads: int = 1):
+        self.card = load_card(model_dir)
+        self.norm = normalization_from_card(self.card)
+        self.k = int(self.card["context_len"])
+        self.horizon_s = float(self.card["horizon_s"])
+        self._enc = _session(self.card.path("encoder"), threads)
+        self._dt = _session(self.card.path("dt"), threads)
+        self._obs_shape = tuple(self.card["obs_shape"])
+        self._warned_for: float | None = None
+        self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
+        self.reset(np.zeros(3))
+
+    # -- RTG ---------------------------------------------------------------------------------------------------
+    def _clamp(self, rtg: float) -> float:
+        lo, hi = self.card.rtg_range
+        if not np.isfinite(rtg):
+            raise ValueError(f"RTG must be a finite number, got {rtg}")
+        clamped = float(np.clip(rtg, lo, hi))
+        if clamped != rtg and self._warned_for != rtg:
+            log.warning("RTG %.3g is outside the model's training range [%.3g, %.3g]; using %.3g", rtg, lo, hi,
+                        clamped)
+            self._warned_for = rtg
+        return clamped
+
+    def set_rtg(self, rtg: float) -> float:
+        """Ask for a new RTG from the next plan on; returns the value actually used (clamped to the range)."""
+        self.rtg = self._clamp(float(rtg))
+        return self.rtg
+
+    # -- Planner protocol --------------------------------------------------------------------------------------
+    def reset(self, goal_ned_m: np.ndarray) -> None:
+        self._ctx: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=self.k)
+        self._last_map: bytes | None = None
+        self._last_latent: np.ndarray | None = None
+
+    def encode(self, o_map: np.ndarray) -> np.ndarray:
+        """Latent of a map; an unchanged map (hovering, a stale camera) reuses the last latent."""
+        if o_map.shape != self._obs_shape:
+            raise ValueError(f"o_map has shape {o_map.shape}, the model expects {self._obs_shape}")
+        key = np.packbits(o_map.astype(bool)).tobytes()
+        if key != self._last_map:
+            x = o_map.astype(np.float32)[None]
+            self._last_latent = self._enc.run(None, {"o_map": x})[0][0]
+            self._last_map = key
+        return self._last_latent
+
+    def plan(self, obs: Observation) -> Trajectory | None:
+        latent = self.encode(obs.o_map)
+        target = self.norm.target_in(obs.o_target)
+        rtg_in = float(self.norm.rtg_in(self.rtg))
+        self._ctx.append((rtg_in, latent, target, np.zeros(9, np.float32)))
+        pred = self._predict()
+        if pred is None:
+            self._ctx.pop()  # a bad output must not become context for the next step
+            return None
+        r, z, t, _ = self._ctx[-1]
+        self._ctx[-1] = (r, z, t, pred.astype(np.float32))
+        tail = self.norm.action_out(pred).reshape(3, 3)
+        head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
+        traj = Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), self.horizon_s, self.name)
+        return traj if traj.is_finite() else None
+
+    def _predict(self) -> np.ndarray | None:
+        k, n = self.k, len(self._ctx)
+        rtg = np.zeros((1, k, 1), np.float32)
+        lat = np.zeros((1, k, len(self._ctx[0][1])), np.float32)
+        tgt = np.zeros((1, k, 12), np.float32)
+        act = np.zeros((1, k, 9), np.float32)
+        mask = np.zeros((1, k), np.float32)
+        for i, (r, z, t, a) in enumerate(self._ctx):
+            j = k - n + i  # left padding: the newest step is always last
+            rtg[0, j, 0], lat[0, j], tgt[0, j], act[0, j], mask[0, j] = r, z, t, a, 1.0
+        out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})[0]
+        pred = out[0, -1]
+        return pred if np.all(np.isfinite(pred)) else None

@@ -1,0 +1,251 @@
+"""`flightstack train`: phase 1 trains the map autoencoder, phase 2 the Decision Transformer on frozen latents.
+
+Deterministic for a seed (batches are drawn from ``default_rng([seed, step])``, so a resumed run draws the same
+batches as an uninterrupted one). Checkpoints every ``checkpoint_every`` steps; re-running the command resumes.
+Training only: imports torch.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from tqdm import tqdm
+
+from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
+from planner.train_data import Normalization, StepData, fit_normalization, load_steps, split_by_world, windows
+
+
+@dataclass(frozen=True)
+class AETrainConfig:
+    steps: int = field(default=3000, metadata={"min": 1})
+    batch: int = field(default=64, metadata={"min": 1})
+    lr: float = field(default=1e-3, metadata={"min": 0.0})
+    pos_weight: float = field(default=4.0, metadata={"min": 0.0})
+    """BCE weight of occupied cells (they are a few percent of the window)."""
+    val_every: int = field(default=250, metadata={"min": 1})
+
+
+@dataclass(frozen=True)
+class DTTrainConfig:
+    steps: int = field(default=20000, metadata={"min": 1})
+    batch: int = field(default=64, metadata={"min": 1})
+    lr: float = field(default=1e-4, metadata={"min": 0.0})
+    weight_decay: float = field(default=1e-4, metadata={"min": 0.0})
+    warmup_steps: int = field(default=1000, metadata={"min": 0})
+    grad_clip: float = field(default=0.25, metadata={"min": 0.0})
+    val_every: int = field(default=500, metadata={"min": 1})
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    seed: int = 0
+    n_step: int | None = field(default=2, metadata={"min": 1})
+    """N of the N-step RTG; null = whole-episode return-to-go (the ablation's 'w/o N-step')."""
+    val_fraction: float = field(default=0.15, metadata={"min": 0.0, "max": 0.9})
+    rtg_scale: float = field(default=100.0, metadata={"min": 1e-6})
+    """Reward cells per RTG unit: ``--rtg 1`` asks for 100 occupied cells within δ over the next N steps."""
+    action_length_m: float = field(default=1.6, metadata={"min": 0.01})
+    """Length scale of the coefficient normalization (0.8 m/s × 2 s)."""
+    threads: int = field(default=2, metadata={"min": 1})
+    checkpoint_every: int = field(default=1000, metadata={"min": 1})
+    ae: AEConfig = field(default_factory=AEConfig)
+    ae_train: AETrainConfig = field(default_factory=AETrainConfig)
+    dt: DTConfig = field(default_factory=DTConfig)
+    dt_train: DTTrainConfig = field(default_factory=DTTrainConfig)
+
+
+def _save(path: Path, obj: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    tmp.replace(path)
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    return torch.load(path, weights_only=False) if path.exists() else None
+
+
+def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: TrainConfig, ckpt: Path,
+                      progress: bool) -> tuple[MapEncoder, list[dict]]:
+    """Phase 1. Returns the trained (then frozen) encoder and the loss history."""
+    torch.manual_seed(cfg.seed)
+    enc = MapEncoder(cfg.ae, data.obs_shape)
+    dec = MapDecoder(cfg.ae, enc)
+    params = list(enc.parameters()) + list(dec.parameters())
+    opt = torch.optim.Adam(params, lr=cfg.ae_train.lr)
+    state = _load(ckpt)
+    step, history = 0, []
+    if state:
+        enc.load_state_dict(state["enc"]), dec.load_state_dict(state["dec"]), opt.load_state_dict(state["opt"])
+        step, history = state["step"], state["history"]
+    tc = cfg.ae_train
+    pos_weight = torch.tensor(tc.pos_weight)
+    bar = tqdm(total=tc.steps, initial=step, desc="phase 1: autoencoder", disable=not progress, file=sys.stderr)
+    while step < tc.steps:
+        rng = np.random.default_rng([cfg.seed, 1, step])
+        x = torch.from_numpy(data.maps(rng.choice(tr, tc.batch)))
+        loss = F.binary_cross_entropy_with_logits(dec(enc(x)), x, pos_weight=pos_weight)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        step += 1
+        if step % tc.val_every == 0 or step == tc.steps:
+            history.append({"step": step, "train": float(loss), **_ae_val(enc, dec, data, va, pos_weight)})
+            bar.set_postfix(loss=f"{float(loss):.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
+        if step % cfg.checkpoint_every == 0 or step == tc.steps:
+            _save(ckpt, {"enc": enc.state_dict(), "dec": dec.state_dict(), "opt": opt.state_dict(), "step": step,
+                         "history": history})
+        bar.update()
+    bar.close()
+    enc.eval()
+    for p in enc.parameters():
+        p.requires_grad_(False)
+    return enc, history
+
+
+@torch.no_grad()
+def _ae_val(enc: MapEncoder, dec: MapDecoder, data: StepData, va: np.ndarray, pw: torch.Tensor) -> dict:
+    if len(va) == 0:
+        return {}
+    idx = va[np.linspace(0, len(va) - 1, min(256, len(va))).astype(int)]
+    x = torch.from_numpy(data.maps(idx))
+    logits = dec(enc(x))
+    occ = x > 0.5
+    recall = float(((logits > 0) & occ).sum() / occ.sum().clamp(min=1))
+    precision = float(((logits > 0) & occ).sum() / (logits > 0).sum().clamp(min=1))
+    return {"val": float(F.binary_cross_entropy_with_logits(logits, x, pos_weight=pw)), "val_recall": recall,
+            "val_precision": precision}
+
+
+@torch.no_grad()
+def encode_all(enc: MapEncoder, data: StepData, batch: int = 256) -> np.ndarray:
+    out = np.empty((data.n_steps, enc.fc.out_features), np.float32)
+    for a in range(0, data.n_steps, batch):
+        idx = np.arange(a, min(a + batch, data.n_steps))
+        out[idx] = enc(torch.from_numpy(data.maps(idx))).numpy()
+    return out
+
+
+def _dt_batch(data: StepData, latents: np.ndarray, norm: Normalization, ends: np.ndarray,
+              k: int) -> tuple[torch.Tensor, ...]:
+    idx, mask = windows(data, ends, k)
+    rtg = norm.rtg_in(data.rtg_raw[idx] / norm.rtg_scale)[..., None]
+    t = torch.from_numpy
+    return (t(rtg), t(latents[idx]), t(norm.target_in(data.target[idx])), t(norm.action_in(data.action[idx])),
+            t(mask))
+
+
+def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
+             cfg: TrainConfig, ckpt: Path, progress: bool) -> tuple[DecisionTransformer, list[dict]]:
+    """Phase 2: action MSE over the real (unpadded) steps of each window."""
+    torch.manual_seed(cfg.seed)
+    model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
+    tc = cfg.dt_train
+    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / max(tc.warmup_steps, 1)))
+    state = _load(ckpt)
+    step, history = 0, []
+    if state:
+        model.load_state_dict(state["model"]), opt.load_state_dict(state["opt"]), sched.load_state_dict(state["sched"])
+        step, history = state["step"], state["history"]
+    k = cfg.dt.context_len
+    bar = tqdm(total=tc.steps, initial=step, desc="phase 2: decision transformer", disable=not progress,
+               file=sys.stderr)
+    model.train()
+    while step < tc.steps:
+        rng = np.random.default_rng([cfg.seed, 2, step])
+        rtg, lat, tgt, act, mask = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k)
+        pred = model(rtg, lat, tgt, act, mask)
+        loss = (((pred - act) ** 2).mean(-1) * mask).sum() / mask.sum()
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+        opt.step()
+        sched.step()
+        step += 1
+        if step % tc.val_every == 0 or step == tc.steps:
+            history.append({"step": step, "train": float(loss), "lr": sched.get_last_lr()[0],
+                            **_dt_val(model, data, latents, norm, va, k)})
+            bar.set_postfix(loss=f"{float(loss):.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
+            model.train()
+        if step % cfg.checkpoint_every == 0 or step == tc.steps:
+            _save(ckpt, {"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+                         "step": step, "history": history})
+        bar.update()
+    bar.close()
+    model.eval()
+    return model, history
+
+
+@torch.no_grad()
+def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, norm: Normalization,
+            va: np.ndarray, k: int) -> dict:
+    if len(va) == 0:
+        return {}
+    model.eval()
+    ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
+    rtg, lat, tgt, act, mask = _dt_batch(data, latents, norm, ends, k)
+    pred = model(rtg, lat, tgt, act, mask)
+    return {"val": float((((pred - act) ** 2).mean(-1) * mask).sum() / mask.sum()),
+            "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
+
+
+def plot_losses(history: list[dict], title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    steps = [h["step"] for h in history]
+    ax.plot(steps, [h["train"] for h in history], label="train (batch)")
+    if any("val" in h for h in history):
+        ax.plot([h["step"] for h in history if "val" in h], [h["val"] for h in history if "val" in h],
+                label="validation (unseen worlds)")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
+    """Both phases, then ONNX export and the model card. Returns the training summary."""
+    from planner.export import export_model
+
+    torch.set_num_threads(cfg.threads)
+    t0 = time.perf_counter()
+    ckpt = out / "checkpoints"
+    ckpt.mkdir(parents=True, exist_ok=True)
+    data = load_steps(data_dir, cfg.n_step)
+    tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
+    if len(tr) == 0:
+        raise ValueError(f"{data_dir}: no training steps left after the validation split")
+    enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress)
+    t1 = time.perf_counter()
+    latents = encode_all(enc, data)
+    norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m)
+    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress)
+    t2 = time.perf_counter()
+    plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")
+    plot_losses(dt_hist, "phase 2: decision transformer (action MSE)", out / "loss_dt.png")
+    rtg_user = data.rtg_raw[tr] / cfg.rtg_scale
+    summary = {"steps": data.n_steps, "train_steps": len(tr), "val_steps": len(va),
+               "worlds": len(set(data.world_key)), "ae_wall_s": round(t1 - t0, 1), "dt_wall_s": round(t2 - t1, 1),
+               "ae_final": ae_hist[-1] if ae_hist else None, "dt_final": dt_hist[-1] if dt_hist else None,
+               "rtg_percentiles": {p: round(float(np.percentile(rtg_user, p)), 3) for p in (1, 5, 25, 50, 75, 95, 99)}}
+    card = export_model(enc, model, norm, data, tr, latents, cfg, out, summary)
+    summary["train_wall_s"] = round(time.perf_counter() - t0, 1)
+    (out / "train_log.json").write_text(json.dumps({"summary": summary, "ae": ae_hist, "dt": dt_hist}, indent=1))
+    return {**summary, "card": card}

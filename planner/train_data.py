@@ -1,0 +1,158 @@
+"""Training data in memory: steps of all trajectories, the split by world, normalization, context windows.
+
+NumPy only; the torch training loop (``planner/train.py``) draws its batches from here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner import quintic
+from planner.dataset import decode, load_manifest
+from planner.reward import n_step_rtg
+
+
+@dataclass(eq=False)
+class StepData:
+    """All steps of a dataset, trajectory after trajectory."""
+
+    maps_bits: np.ndarray
+    """(S, B) bit-packed o_map."""
+    target: np.ndarray
+    """(S, 12) raw o_target."""
+    action: np.ndarray
+    """(S, 9) raw a3..a5."""
+    reward: np.ndarray
+    rtg_raw: np.ndarray
+    """(S,) N-step return in reward cells."""
+    traj_start: np.ndarray
+    """(S,) index of the first step of each step's trajectory."""
+    traj_of_step: np.ndarray
+    world_key: list[str]
+    """Per trajectory: 'suite-seed'."""
+    expert: list[str]
+    obs_shape: tuple[int, int, int]
+    digest: str
+    horizon_s: float
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.reward)
+
+    def maps(self, idx: np.ndarray) -> np.ndarray:
+        """Unpacked maps (len(idx), *obs_shape) float32."""
+        n = int(np.prod(self.obs_shape))
+        bits = np.unpackbits(self.maps_bits[idx], axis=1, count=n)
+        return bits.reshape(len(idx), *self.obs_shape).astype(np.float32)
+
+
+def load_steps(root: Path, n_step: int | None) -> StepData:
+    """Read every trajectory listed in ``root/manifest.json``; ``n_step`` None = whole-episode RTG."""
+    manifest = load_manifest(root)
+    if not manifest["files"]:
+        raise ValueError(f"{root}: the manifest lists no trajectories")
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj")}
+    keys, experts = [], []
+    offset = 0
+    shape = horizon = None
+    for t, entry in enumerate(manifest["files"]):
+        rec = decode(root / entry["file"])
+        shape = tuple(rec.meta["obs_shape"])
+        horizon = float(rec.meta["horizon_s"])
+        parts["bits"].append(rec.o_map_bits)
+        parts["target"].append(rec.o_target)
+        parts["action"].append(rec.action)
+        parts["reward"].append(rec.reward)
+        parts["rtg"].append(n_step_rtg(rec.reward, n_step))
+        parts["start"].append(np.full(rec.steps, offset))
+        parts["traj"].append(np.full(rec.steps, t))
+        keys.append(f"{rec.meta['suite']}-{rec.meta['world_seed']}")
+        experts.append(rec.meta["expert"])
+        offset += rec.steps
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    return StepData(cat["bits"], cat["target"].astype(np.float32), cat["action"].astype(np.float32),
+                    cat["reward"].astype(np.float32), cat["rtg"].astype(np.float32), cat["start"], cat["traj"],
+                    keys, experts, shape, manifest["digest"], horizon)
+
+
+def split_by_world(data: StepData, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step indices (train, val): whole worlds go to validation, chosen by a seeded hash of their key, so that
+    validation measures generalization to unseen worlds. At least one world is held out when there are two."""
+    worlds = sorted(set(data.world_key))
+    score = {w: int(hashlib.sha256(f"{seed}:{w}".encode()).hexdigest()[:8], 16) / 0xFFFFFFFF for w in worlds}
+    val_worlds = {w for w in worlds if score[w] < val_fraction}
+    if not val_worlds and len(worlds) > 1 and val_fraction > 0:
+        val_worlds = {min(worlds, key=score.get)}
+    if len(val_worlds) == len(worlds):
+        val_worlds.discard(max(worlds, key=score.get))
+    in_val = np.array([data.world_key[t] in val_worlds for t in data.traj_of_step])
+    return np.nonzero(~in_val)[0], np.nonzero(in_val)[0]
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """Everything the runtime needs to turn raw quantities into network inputs and back (stored in the card)."""
+
+    target_mean: np.ndarray
+    target_std: np.ndarray
+    action_length_m: float
+    action_scale: np.ndarray
+    """(9,) per-coefficient divisor after the horizon normalization, so that actions fit tanh's range."""
+    horizon_s: float
+    rtg_scale: float
+    """Reward cells per RTG unit (the user's ``--rtg`` is the N-step return / rtg_scale)."""
+    rtg_norm: float
+    """Network input = RTG (user units) / rtg_norm."""
+
+    def target_in(self, target: np.ndarray) -> np.ndarray:
+        return ((target - self.target_mean) / self.target_std).astype(np.float32)
+
+    def action_in(self, action: np.ndarray) -> np.ndarray:
+        """Raw (…, 9) coefficients → network units, clipped inside tanh's range."""
+        scale = np.tile(quintic.tail_scale(self.horizon_s, self.action_length_m), 3)
+        return np.clip(action * scale / self.action_scale, -0.999, 0.999).astype(np.float32)
+
+    def action_out(self, net: np.ndarray) -> np.ndarray:
+        scale = np.tile(quintic.tail_scale(self.horizon_s, self.action_length_m), 3)
+        return np.asarray(net, dtype=np.float64) * self.action_scale / scale
+
+    def rtg_in(self, rtg_user: np.ndarray | float) -> np.ndarray:
+        return (np.asarray(rtg_user, dtype=np.float32) / self.rtg_norm).astype(np.float32)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"target_mean": self.target_mean.tolist(), "target_std": self.target_std.tolist(),
+                "action_length_m": self.action_length_m, "action_scale": self.action_scale.tolist(),
+                "horizon_s": self.horizon_s, "rtg_scale": self.rtg_scale, "rtg_norm": self.rtg_norm}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Normalization:
+        return cls(np.asarray(d["target_mean"], float), np.asarray(d["target_std"], float),
+                   float(d["action_length_m"]), np.asarray(d["action_scale"], float), float(d["horizon_s"]),
+                   float(d["rtg_scale"]), float(d["rtg_norm"]))
+
+
+def fit_normalization(data: StepData, idx: np.ndarray, rtg_scale: float, action_length_m: float) -> Normalization:
+    target = data.target[idx]
+    std = np.maximum(target.std(axis=0), 1e-3)
+    scale = np.tile(quintic.tail_scale(data.horizon_s, action_length_m), 3)
+    a = np.abs(data.action[idx] * scale)
+    # 99.5th percentile maps to 0.8: tanh can still reach the rare larger actions, which are clipped at 0.999.
+    action_scale = np.maximum(np.percentile(a, 99.5, axis=0) / 0.8, 1e-3)
+    rtg_user = data.rtg_raw[idx] / rtg_scale
+    rtg_norm = max(float(np.percentile(rtg_user, 95)), 1e-3)
+    return Normalization(target.mean(axis=0), std, action_length_m, action_scale, data.horizon_s, rtg_scale,
+                         rtg_norm)
+
+
+def windows(data: StepData, ends: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step indices (B, K) of the context windows ending at ``ends``, left-padded within each trajectory, and
+    the mask (B, K): 1 for real steps, 0 for padding (whose index repeats the trajectory's first step)."""
+    idx = ends[:, None] - (k - 1) + np.arange(k)[None, :]
+    start = data.traj_start[ends][:, None]
+    mask = (idx >= start).astype(np.float32)
+    return np.maximum(idx, start), mask

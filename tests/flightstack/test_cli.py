@@ -1,0 +1,61 @@
+"""Bad input: one line naming the problem, exit code 2, nothing written."""
+
+import pytest
+
+from flightstack.cli import main
+
+
+def _run(argv, capsys):
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, err
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--planners", "medial,teleport"], "unknown planner 'teleport'"),
+    (["--suite", "forest"], "unknown suite 'forest'"),
+    (["--episodes", "0"], "--episodes: must be at least 1"),
+    (["--workers", "0"], "--workers: must be at least 1"),
+    (["--sensing", "sonar"], "unknown sensing 'sonar'"),
+    (["--planners", ""], "at least one planner"),
+])
+def test_bad_eval_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, extra, needle):
+    out = tmp_path / "out"
+    code, err = _run(["eval", "--out", str(out), *extra], capsys)
+    assert code == 2
+    assert len(err) == 1 and needle in err[0]
+    assert not out.exists()
+
+
+def test_unwritable_out_is_named_and_nothing_is_left(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = blocker / "deeper" / "out"
+    code, err = _run(["eval", "--out", str(out), "--episodes", "1"], capsys)
+    assert code == 2
+    assert len(err) == 1 and "--out" in err[0] and "not writable" in err[0]
+    assert blocker.read_text() == "x"
+
+
+def test_out_that_is_a_file_is_refused(tmp_path, capsys):
+    f = tmp_path / "results"
+    f.write_text("keep me")
+    code, err = _run(["eval", "--out", str(f)], capsys)
+    assert code == 2 and "not a directory" in err[0]
+    assert f.read_text() == "keep me"
+
+
+def test_argparse_errors_are_one_line_too(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "--episodes", "many", "--out", "x"])
+    assert exc.value.code == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_bad_config_file_is_one_line_naming_the_key(tmp_path, capsys):
+    cfg = tmp_path / "sim.yaml"
+    cfg.write_text("episode:\n  goal_tolerance: 1.0\n")
+    out = tmp_path / "out"
+    code, err = _run(["eval", "--out", str(out), "--sim-config", str(cfg)], capsys)
+    assert code == 2 and "episode.goal_tolerance: unknown key" in err[0]
+    assert not out.exists()
