@@ -1,0 +1,78 @@
+"""Camera sensing for closed-loop rollouts (``--sensing camera``): the onboard perception path, fed by the sim.
+
+sim camera → ``perception.pointcloud`` → ``perception.voxelmap`` → the planner's local window, with the same
+``MapSource`` interface as :class:`sim.oracle.OracleSensing`. The planners then know only what the camera has
+seen. The rollout asks for a window at the plan rate (2 Hz); between two calls the camera takes
+``frames_per_window`` frames, at poses interpolated (through ``PoseHistory``, as onboard) between the vehicle
+states of the two calls; the last frame is taken at the current state. See docs/perception.md for the choice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from perception.frames import CameraMount
+from perception.pointcloud import DepthToCloud, PointCloudConfig, PoseHistory
+from perception.voxelmap import RollingVoxelMap, VoxelMapConfig
+from planner.observation import ObservationConfig
+from sim.camera import SimCameraConfig, SimDepthCamera, pose_from_state
+from sim.dynamics import VehicleState
+from sim.world import World
+
+
+@dataclass(frozen=True)
+class CameraSensingConfig:
+    frames_per_window: int = field(default=3, metadata={"min": 1, "max": 30})
+    """Camera frames integrated per window call (3 at a 2 Hz plan rate = a 6 fps camera)."""
+    camera: SimCameraConfig = field(default_factory=SimCameraConfig)
+    mount: CameraMount = field(default_factory=CameraMount)
+    pointcloud: PointCloudConfig = field(default_factory=PointCloudConfig)
+
+
+class CameraSensing:
+    """A map source that sees the world only through the simulated D455 and the rolling voxel map."""
+
+    name = "camera"
+
+    def __init__(self, world: World, obs_cfg: ObservationConfig, cfg: CameraSensingConfig | None = None,
+                 map_cfg: VoxelMapConfig | None = None, seed: int = 0):
+        self.world = world
+        self.obs_cfg = obs_cfg
+        self.cfg = cfg or CameraSensingConfig()
+        self.map_cfg = map_cfg or VoxelMapConfig(shape=tuple(obs_cfg.shape), res_m=obs_cfg.res_m)
+        if abs(self.map_cfg.res_m - obs_cfg.res_m) > 1e-9:
+            raise ValueError(f"voxel map resolution {self.map_cfg.res_m} m differs from the observation's "
+                             f"{obs_cfg.res_m} m")
+        self.camera = SimDepthCamera(world, self.cfg.camera, self.cfg.mount, seed=seed)
+        self.to_cloud = DepthToCloud(self.cfg.pointcloud, self.cfg.mount)
+        self.map = RollingVoxelMap(self.map_cfg)
+        self.history = PoseHistory(span_s=5.0)
+        self._last_stamp: float | None = None
+
+    def reset(self) -> None:
+        """Forget the map and the poses: a new flight starts blind."""
+        self.camera.reset()
+        self.map.reset()
+        self.history.clear()
+        self._last_stamp = None
+
+    def window(self, state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
+        """(o_map uint8, origin) of the window centred on the vehicle, from what the camera has seen so far."""
+        now = float(state.stamp_s)
+        self.history.push(pose_from_state(now, state.pos_ned_m, state.yaw_rad))
+        if self._last_stamp is None or now <= self._last_stamp:
+            stamps = [now]
+        else:
+            n = self.cfg.frames_per_window
+            stamps = [self._last_stamp + (now - self._last_stamp) * (k + 1) / n for k in range(n)]
+        for stamp in stamps:
+            pose = self.history.at(stamp)
+            if pose is None:  # cannot happen: the stamps lie between two pushed states
+                continue
+            self.map.move_to(pose.pos_ned_m)
+            self.map.integrate(self.to_cloud(self.camera.render(pose), pose))
+        self._last_stamp = now
+        self.map.move_to(state.pos_ned_m)
+        return self.map.window(state.pos_ned_m, tuple(self.obs_cfg.shape), self.obs_cfg.res_m)

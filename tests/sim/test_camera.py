@@ -1,0 +1,166 @@
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from perception.frames import CameraMount
+from perception.pointcloud import DepthToCloud, PointCloudConfig
+from planner.observation import ObservationConfig
+from sim.camera import SimCameraConfig, SimDepthCamera, pose_from_state
+from sim.camera_sensing import CameraSensing
+from sim.dynamics import VehicleState
+from sim.oracle import OracleSensing
+from sim.world import World, WorldSpec, box, cylinder
+from sim.worlds import make_world
+
+
+def _world(obstacles):
+    return World(WorldSpec("test", 0, {}, (0.0, 0.0, -1.5), (20.0, 0.0, -1.5), ((0, 20), (-5, 5)),
+                           tuple(obstacles)))
+
+
+LOW_AND_TALL = [cylinder((3.0, 0.5), 0.4, 0.8), box((5.0, -1.0), (0.5, 0.3), 0.7, 1.0),
+                cylinder((7.0, 1.0), 0.3, 4.0), box((4.0, 2.5), (0.3, 0.6), -0.3, 3.0)]
+
+
+def _state(pos, yaw=0.0, t=0.0):
+    z = np.zeros(3)
+    return VehicleState(t, np.asarray(pos, float), z, z, yaw)
+
+
+def test_wall_at_known_distance():
+    cam = SimDepthCamera(_world([box((5.0, 0.0), (0.5, 4.0), 0.0, 5.0)]), mount=CameraMount(offset_frd_m=(0.1, 0, 0)))
+    frame = cam.render(pose_from_state(0.0, [0.0, 0.0, -1.5], 0.0))
+    assert frame.depth.shape == (480, 848) and frame.depth.dtype == np.uint16 and frame.source == "sim"
+    # The wall face is at x = 4.5; the camera at x = 0.1 sees it 4.4 m away along the optical axis everywhere
+    # it looks at the wall (the middle rows; lower rows see the ground first).
+    centre = frame.depth[200:280, 300:548].astype(float) * frame.depth_scale_m
+    np.testing.assert_allclose(centre, 4.4, atol=1e-3)
+    assert math.degrees(frame.intrinsics.hfov_rad) == pytest.approx(87.0)
+    assert math.degrees(frame.intrinsics.vfov_rad) == pytest.approx(58.0)
+
+
+@pytest.mark.parametrize(("suite", "pitch"), [("random", 0.0), ("random", math.radians(12.0)), ("low", 0.0)])
+def test_points_lie_on_obstacles_or_the_ground(suite, pitch):
+    if suite == "random":
+        world = World(make_world("random", 7))
+        pose = pose_from_state(0.0, world.start + np.array([6.0, 0.0, 0.0]), 0.3)
+    else:
+        world = _world(LOW_AND_TALL)
+        pose = pose_from_state(0.0, [0.0, 0.0, -1.5], 0.1)
+    mount = CameraMount(pitch_rad=pitch)
+    frame = SimDepthCamera(world, SimCameraConfig(render_step_px=4), mount).render(pose)
+    cloud = DepthToCloud(PointCloudConfig(stride_px=4, max_depth_m=9.9, min_depth_m=0.35), mount)(frame, pose)
+    p = cloud.points_ned_m.astype(float)
+    ground = np.abs(p[:, 2]) < 2e-3
+    assert len(p) > 3000 and 0.02 < ground.mean() < 0.9  # both obstacles and ground in view
+    assert np.abs(world.distance(p[~ground])).max() < 3e-3  # 1 mm depth units, float32
+
+
+@pytest.mark.parametrize("suite", ["grid", "low_and_tall"])
+def test_level_fast_path_matches_the_general_one(suite):
+    if suite == "grid":
+        world = World(make_world("grid", 3))
+        pose = pose_from_state(0.0, world.start + np.array([4.0, 0.5, 0.0]), -0.2)
+    else:  # obstacles lower than the camera: their tops are seen from above
+        world = _world(LOW_AND_TALL)
+        pose = pose_from_state(0.0, [0.0, 0.0, -1.5], 0.1)
+    cfg = SimCameraConfig(render_step_px=4)
+    fast = SimDepthCamera(world, cfg, CameraMount()).render_depth_m(pose)
+    general = SimDepthCamera(world, cfg, CameraMount(pitch_rad=1e-7)).render_depth_m(pose)  # not level: general
+    finite = np.isfinite(fast)
+    assert finite.mean() > 0.5
+    np.testing.assert_array_equal(finite, np.isfinite(general))
+    np.testing.assert_allclose(fast[finite], general[finite], atol=2e-5)
+    ground = SimDepthCamera(_world([]), cfg).render_depth_m(pose)
+    assert np.mean(fast < ground - 0.01) > 0.05  # obstacles in view, in front of the ground
+
+
+def test_range_limits_noise_and_dropouts_are_seeded():
+    world = _world([cylinder((3.0, 0.0), 0.5, 4.0), cylinder((12.0, 1.5), 0.5, 4.0)])
+    pose = pose_from_state(0.0, [0.0, 0.0, -1.5], 0.0)
+    clean = SimDepthCamera(world, SimCameraConfig(max_range_m=10.0)).render(pose).depth
+    assert clean.max() <= 10000 and clean[240, 424] == 2400  # the near pillar; the far one is out of range
+    cfg = SimCameraConfig(noise_std_frac=0.01, dropout_frac=0.2)
+    a, b = SimDepthCamera(world, cfg, seed=1), SimDepthCamera(world, cfg, seed=1)
+    fa, fb = a.render(pose), b.render(pose)
+    np.testing.assert_array_equal(fa.depth, fb.depth)
+    assert not np.array_equal(fa.depth, a.render(pose).depth)  # the noise stream moves on
+    assert fa.frame_index == 0 and a._index == 2
+    valid = clean > 0
+    assert 0.15 < np.mean(fa.depth[valid] == 0) < 0.25
+    rel = fa.depth[valid & (fa.depth > 0)] / clean[valid & (fa.depth > 0)] - 1.0
+    assert 0.005 < rel.std() < 0.015
+
+
+def test_camera_map_agrees_with_the_oracle():
+    world = _world([cylinder((3.5, 0.8), 0.4, 4.0), box((4.0, -1.5), (0.3, 0.6), 0.5, 4.0),
+                    cylinder((-3.0, 0.0), 0.4, 4.0)])  # the last one is behind the camera: never seen
+    obs = ObservationConfig()
+    sensing = CameraSensing(world, obs)
+    sensing.reset()
+    for k in range(4):
+        o_map, origin = sensing.window(_state([0.05 * k, 0.0, -1.5], 0.0, 0.5 * k))
+    truth, origin_t = OracleSensing(world, obs).window(_state([0.15, 0.0, -1.5]))
+    np.testing.assert_allclose(origin, origin_t)
+    cam, ref = o_map.astype(bool), truth.astype(bool)
+    assert cam.sum() > 200
+    # Occupied camera cells are on obstacles (within a cell: the camera sees surfaces, the oracle cell centres).
+    assert (cam & ndimage.binary_dilation(ref)).sum() / cam.sum() > 0.97
+    # The pillars in front are seen; the one behind is not.
+    front, behind = ref.copy(), ref.copy()
+    front[:50] = False
+    behind[50:] = False
+    seen = ndimage.binary_dilation(cam)
+    surface = front & ~ndimage.binary_erosion(front)
+    assert (surface & seen).sum() / surface.sum() > 0.4  # the near half of each outline, in all 10 layers
+    assert behind.any() and not (cam & ndimage.binary_dilation(behind, iterations=2)).any()
+
+
+def test_camera_sensing_flies_a_simple_planner_to_the_goal():
+    from planner import quintic
+    from planner.localgrid import LocalGrid
+    from planner.rollout import EpisodeConfig, fly
+    from planner.trajectory import Trajectory
+    from sim.dynamics import DynamicsConfig
+
+    class Sidestep:
+        """Straight at the goal (along north), stepping east while the map shows an obstacle in the corridor."""
+
+        name = "sidestep"
+
+        def reset(self, goal):
+            self.goal = goal
+            self.saw = 0
+
+        def plan(self, obs):
+            grid = LocalGrid.from_observation(obs)
+            corridor = np.array([[dx, dy] for dx in np.arange(-0.6, 3.0, 0.1) for dy in np.arange(-0.8, 0.81, 0.1)])
+            blocked = grid.occupied[tuple(np.clip(grid.to_cell(obs.pos_ned_m[:2] + corridor), 0, 99).T)].any()
+            self.saw += int(blocked)
+            target = obs.local_target_ned_m.copy()
+            if blocked:
+                target = obs.pos_ned_m + np.array([0.5, 1.0, 0.0])
+            head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
+            d = target - obs.pos_ned_m
+            end_v = 0.8 * d / max(np.linalg.norm(d), 1e-6)
+            tail = quintic.solve_boundary(head, target, end_v, np.zeros(3), 2.0)
+            return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), 2.0, self.name)
+
+    world = World(WorldSpec("test", 0, {}, (0.0, 0.0, -1.5), (10.0, 0.0, -1.5), ((0, 10), (-5, 5)),
+                            (cylinder((5.0, 0.0), 0.4, 4.0),)))
+    obs = ObservationConfig()
+    planner = Sidestep()
+    log = fly(world, planner, CameraSensing(world, obs), obs, EpisodeConfig(time_limit_s=40.0), DynamicsConfig())
+    assert planner.saw > 0  # the camera showed the pillar
+    assert log.outcome == "goal"
+
+
+def test_bench_renderer_flies_the_camera_through_a_world():
+    from sim.camera import bench_renderer
+
+    render = bench_renderer(seed=1)
+    (f0, p0), (f1, p1) = render(0), render(10)
+    assert f0.depth.shape == (480, 848) and (f0.depth > 0).mean() > 0.3
+    assert np.linalg.norm(p1.pos_ned_m - p0.pos_ned_m) == pytest.approx(1.0) and f1.stamp_s > f0.stamp_s
