@@ -49,17 +49,21 @@ class LocalGrid:
 
     @cached_property
     def clearance(self) -> np.ndarray:
-        """(nx, ny) distance (m) from each cell centre to the nearest occupied cell centre; window edges are
-        not obstacles (unknown beyond them is treated as free, as the experts' local maps do)."""
+        """(nx, ny) lower bound (m) on the distance from each cell centre to an obstacle surface: the distance to
+        the nearest occupied cell centre less half a cell diagonal, since an obstacle can reach that far into a
+        cell whose centre it does not cover. Window edges are not obstacles (unknown beyond them counts as free,
+        as the experts' local maps do)."""
         if not self.occupied.any():
             return np.full(self.shape2d, 1e3)
-        return ndimage.distance_transform_edt(~self.occupied) * self.res
+        edt = ndimage.distance_transform_edt(~self.occupied) * self.res
+        return np.maximum(edt - self.res * np.sqrt(0.5), 0.0)
 
     @cached_property
     def clearance_bordered(self) -> np.ndarray:
         """Like :attr:`clearance`, but the window border counts as an obstacle (for the medial axis)."""
         padded = np.pad(~self.occupied, 1, constant_values=False)
-        return ndimage.distance_transform_edt(padded)[1:-1, 1:-1] * self.res
+        edt = ndimage.distance_transform_edt(padded)[1:-1, 1:-1] * self.res
+        return np.maximum(edt - self.res * np.sqrt(0.5), 0.0)
 
     @cached_property
     def _grad(self) -> tuple[np.ndarray, np.ndarray]:

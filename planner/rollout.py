@@ -14,6 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from planner.fallback import FallbackConfig, fallback
 from planner.observation import Observation, ObservationConfig, build_observation
 from planner.protocol import Planner
 from planner.trajectory import Trajectory
@@ -35,6 +36,7 @@ class EpisodeConfig:
     """If the vehicle is this far from the reference, the next plan starts from the vehicle's own state."""
     yaw_lookahead_s: float = field(default=1.0, metadata={"min": 0.0})
     """The heading setpoint points at the trajectory this far ahead (the camera looks where the drone goes)."""
+    fallback: FallbackConfig = field(default_factory=FallbackConfig)
 
 
 class MapSource(Protocol):
@@ -99,8 +101,10 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
         new = planner.plan(obs)
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)
         if new is None or not new.is_finite():
-            log.event(state.stamp_s, "no_plan")
             new = None
+            kept = fallback(traj, state.stamp_s, ep_cfg.fallback)
+            log.event(state.stamp_s, "no_plan", fallback="keep" if kept is traj else "brake")
+            traj = kept
         else:
             traj = new
         if on_step is not None:

@@ -2,8 +2,9 @@
 
 Each plan, in the horizontal plane at the reference altitude (the window is 1 m tall; obstacles are prisms):
 
-1. Initial control points every 0.4 m along the rest of the previous plan and on to the planning target (a
-   straight line on the first plan; a short A* detour where that collides), with ts = spacing / max_vel × 1.2;
+1. Initial control points along the rest of the previous plan and on to the planning target (a
+   straight line on the first plan; a short A* detour where that collides), flown at max_vel and sampled every
+   ts = spacing / max_vel × 1.2 (0.48 m apart at 0.8 m/s), as EGO-Planner samples its initial polynomial;
    the first three points are fixed by the reference state.
 2. Rebound pairs: where the control polygon comes closer than ``collision_clearance_m`` to an obstacle, a grid
    A* path around that stretch gives, for each control point inside it, a point on the path across the curve's
@@ -39,7 +40,9 @@ class EgoConfig:
     spacing_m: float = field(default=0.4, metadata={"min": 0.05, "max": 2.0})
     """Control-point spacing of the initial path (EGO-Planner: 0.4 m)."""
     ts_factor: float = field(default=1.2, metadata={"min": 1.0, "max": 5.0})
-    """Knot interval = spacing / max_vel × this (EGO-Planner: 1.2)."""
+    """Knot interval = spacing / max_vel × this (EGO-Planner: 1.2). As in EGO-Planner's reboundReplan, the initial
+    path is flown at max_vel and *sampled* every knot interval, so the factor spaces the control points wider
+    (0.48 m) rather than slowing the cruise."""
     horizon_s: float = field(default=4.0, metadata={"min": 0.5, "max": 20.0})
     """Longest emitted trajectory (it also stops where the collision check stops)."""
     clearance_m: float = field(default=0.5, metadata={"min": 0.05, "max": 3.0})
@@ -208,14 +211,23 @@ def curve_clearance(grid: LocalGrid, ctrl: np.ndarray, ts: float, t_end: float, 
     return grid.distance(bspline.evaluate(ctrl, ts, t))
 
 
+MIN_TRUNCATED_S = 1.5
+
+
 def emit(obs: Observation, grid: LocalGrid, ctrl_xy: np.ndarray, ts: float, t_check: float, horizon_s: float,
          unsafe_m: float, name: str, time_scale: float = 1.0) -> Trajectory | None:
-    """The plan as a 3D trajectory over min(horizon, checked part), z eased to the target altitude; None if it
-    comes closer than ``unsafe_m`` to an obstacle (or than the start already is, when that is closer)."""
+    """The plan as a 3D trajectory over min(horizon, checked part), z eased to the target altitude. If the curve
+    comes closer than ``unsafe_m`` to an obstacle (or than the start already is, when that is closer), only the
+    part before that point is emitted if it lasts at least ``min_truncated_s`` (so that a failed replan can
+    still fly on along it: ``planner.fallback``), and None otherwise."""
     t_emit = max(0.5 * time_scale, min(horizon_s * time_scale, t_check))
-    clear = curve_clearance(grid, ctrl_xy, ts, t_emit, 0.05)
-    if clear.min() < min(unsafe_m, clear[0] - 0.02):
-        return None
+    step = 0.05
+    clear = curve_clearance(grid, ctrl_xy, ts, t_emit, step)
+    bad = np.nonzero(clear < min(unsafe_m, clear[0] - 0.02))[0]
+    if len(bad):
+        t_emit = (bad[0] - 1) * step
+        if t_emit < MIN_TRUNCATED_S * time_scale:
+            return None
     z_head = bspline.start_points(obs.pos_ned_m[2:], obs.vel_ned_m_s[2:] / time_scale,
                                   obs.acc_ned_m_s2[2:] / time_scale**2, ts)
     z = np.concatenate([z_head[:, 0], np.full(len(ctrl_xy) - 3, obs.local_target_ned_m[2])])
@@ -244,7 +256,8 @@ def surface_point(grid: LocalGrid, guide: np.ndarray, q: np.ndarray) -> np.ndarr
     length = float(np.linalg.norm(q - guide))
     s = np.arange(0.0, length, grid.res)
     pts = guide + s[:, None] * (q - guide) / max(length, 1e-9)
-    hit = np.nonzero(grid.distance(pts) < grid.res)[0]
+    cells = np.clip(grid.to_cell(pts), 0, np.array(grid.shape2d) - 1)
+    hit = np.nonzero(grid.occupied[cells[:, 0], cells[:, 1]])[0]  # the first occupied cell, as EGO walks its map
     return q.copy() if len(hit) == 0 else pts[max(hit[0] - 1, 0)]
 
 
@@ -310,11 +323,11 @@ class EgoPlanner:
         cost_grid = blocked_cost(grid, cfg.collision_clearance_m)
         path = reference_path(obs, target, self._prev, cfg.reuse_tolerance_m)
         path = detour(grid, cost_grid, path, cfg.collision_clearance_m)
-        ctrl = initial_control_points(obs, path, ts, cfg.spacing_m / ts, cfg.max_acc_m_s2 / 2.0, cfg.min_segments,
+        ctrl = initial_control_points(obs, path, ts, cfg.speed_m_s, cfg.max_acc_m_s2 / 2.0, cfg.min_segments,
                                       at_rest)
         t_check = cfg.check_fraction * bspline.duration(len(ctrl), ts)
         heading = target - obs.pos_ned_m[:2]
-        v_end = np.zeros(2) if at_rest else heading / max(float(np.linalg.norm(heading)), 1e-6) * cfg.spacing_m / ts
+        v_end = np.zeros(2) if at_rest else heading / max(float(np.linalg.norm(heading)), 1e-6) * cfg.speed_m_s
         end = np.stack([target, v_end * ts, np.zeros(2)])
         ctrl = self._optimize(grid, cost_grid, ctrl, ts, end, t_check)
         traj = emit(obs, grid, ctrl, ts, t_check, cfg.horizon_s, cfg.unsafe_clearance_m, self.name)

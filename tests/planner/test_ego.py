@@ -82,10 +82,11 @@ def test_rebound_pairs_push_through_the_pillar_toward_the_guide():
     pairs = rebound_pairs(grid, ctrl, seg, path)
     assert {j for j, _, _ in pairs} == set(range(seg[0] + 1, seg[1]))
     side = np.sign(np.mean(path[:, 1]) - 10.0)  # the guide passes on one side; every pair pushes that way
-    for _, p, v in pairs:
+    for j, p, v in pairs:
         assert np.linalg.norm(v) == pytest.approx(1.0)
         assert np.sign(v[1]) == side
-        assert world.distance(np.append(p, -1.5)[None])[0] < 0.25  # p lies at the obstacle's surface
+        if world.distance(np.append(ctrl[j], -1.5)[None])[0] < 0.1:  # a point in the pillar: p at its surface
+            assert world.distance(np.append(p, -1.5)[None])[0] < 0.25
 
 
 def test_pillar_ahead_is_avoided_with_clearance():

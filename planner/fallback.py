@@ -1,0 +1,42 @@
+"""What flies when the planner has no plan: keep the last plan while enough of it remains, else brake.
+
+A plan was checked when it was made, so flying on along it for a while is what EGO-Planner does after a failed
+replan. But a plan that runs out while the vehicle still moves would leave the setpoint jumping to its end point
+and the vehicle overshooting it, so close to its end the fallback switches to a smooth stop: a quintic from the
+reference state to rest along the current direction of travel, decelerating at ``decel_m_s2`` on average.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner import quintic
+from planner.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class FallbackConfig:
+    keep_min_s: float = field(default=1.0, metadata={"min": 0.0})
+    """Keep flying the last plan while at least this much of it is left."""
+    decel_m_s2: float = field(default=1.5, metadata={"min": 0.1})
+    min_stop_s: float = field(default=0.6, metadata={"min": 0.1})
+
+
+def brake(stamp_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, cfg: FallbackConfig) -> Trajectory:
+    """Come to rest from (pos, vel, acc): duration 2|v|/decel (at least min_stop_s), stopping |v|·T/2 ahead."""
+    speed = float(np.linalg.norm(vel))
+    t = max(2.0 * speed / cfg.decel_m_s2, cfg.min_stop_s)
+    head = quintic.head_from_state(pos, vel, acc)
+    end = np.asarray(pos, float) + np.asarray(vel, float) * t / 2.0
+    tail = quintic.solve_boundary(head, end, np.zeros(3), np.zeros(3), t)
+    return Trajectory.single(stamp_s, quintic.from_head_tail(head, tail), t, "brake")
+
+
+def fallback(current: Trajectory, stamp_s: float, cfg: FallbackConfig) -> Trajectory:
+    """The trajectory to fly when a replan gave nothing: ``current`` if enough of it is left, else a stop."""
+    if current.end_s - stamp_s >= cfg.keep_min_s or current.planner in ("brake", "hold"):
+        return current
+    p, v, a = current.state(stamp_s)
+    return brake(stamp_s, p, v, a, cfg)
