@@ -10,7 +10,14 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-from flightstack.config import ConfigError
+# One BLAS/OpenMP thread per process, set before numpy loads: the planners' small solves get ~10x slower with
+# threads fighting for 2 cores, and evaluation parallelizes over processes instead. Worker processes inherit it.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+from flightstack.config import ConfigError  # noqa: E402
 
 EXIT_USAGE = 2
 
@@ -44,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--sensing", default="oracle", help="oracle (ground-truth window) or camera (simulated D455)")
     ev.add_argument("--sim-config", default=None, help="sim YAML (default config/sim.yaml)")
     ev.add_argument("--planners-config", default=None, help="planners YAML (default config/planners.yaml)")
+    ev.add_argument("--rtg", default=None, help="DT rows: comma-separated RTG values (default: the card's default)")
+    ev.add_argument("--model", default=None, help="DT model directory (default: models/dt-default)")
+    ev.add_argument("--rtg-switch", default=None, metavar="T:R", help="DT rows change their RTG to R at T s")
     ev.add_argument("--no-progress", action="store_true")
 
     sm = sub.add_parser("sim", help="the main job: one simulated flight, summary and plot")
@@ -90,15 +100,15 @@ def _check_out_dir(out: Path) -> None:
 
 
 def _validate_eval(args: argparse.Namespace) -> tuple[list[str], list[str]]:
-    from flightstack.planners import EXPERT_NAMES, SENSING_NAMES
+    from flightstack.planners import PLANNER_NAMES, SENSING_NAMES
     from sim.worlds import SUITES
 
     planners = _csv(args.planners)
     if not planners:
         raise UsageError("--planners: give at least one planner")
     for name in planners:
-        if name not in EXPERT_NAMES:
-            raise UsageError(f"--planners: unknown planner {name!r} (choose from {', '.join(EXPERT_NAMES)})")
+        if name not in PLANNER_NAMES:
+            raise UsageError(f"--planners: unknown planner {name!r} (choose from {', '.join(PLANNER_NAMES)})")
     if len(set(planners)) != len(planners):
         raise UsageError("--planners: a planner is named twice")
     if args.suite == "both":
@@ -116,19 +126,55 @@ def _validate_eval(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     return planners, suites
 
 
+def _dt_options(args: argparse.Namespace, planners: list[str]):  # -> DTOptions
+    from flightstack.evaluation import DTOptions
+    from flightstack.planners import DEFAULT_MODEL
+    from planner.card import CardError, load_card
+
+    if "dt" not in planners:
+        for flag in ("rtg", "model", "rtg_switch"):
+            if getattr(args, flag) is not None:
+                raise UsageError(f"--{flag.replace('_', '-')}: only applies to the dt planner (add dt to --planners)")
+        return DTOptions()
+    rtgs: tuple[float, ...] = ()
+    if args.rtg is not None:
+        try:
+            rtgs = tuple(float(v) for v in _csv(args.rtg))
+        except ValueError:
+            raise UsageError(f"--rtg: expected comma-separated numbers, got {args.rtg!r}") from None
+        if not rtgs or len(set(rtgs)) != len(rtgs) or not all(np.isfinite(rtgs)):
+            raise UsageError(f"--rtg: expected distinct finite numbers, got {args.rtg!r}")
+    switch = None
+    if args.rtg_switch is not None:
+        try:
+            t, r = (float(v) for v in args.rtg_switch.split(":"))
+        except ValueError:
+            raise UsageError(f"--rtg-switch: expected T:R (seconds:RTG), got {args.rtg_switch!r}") from None
+        if t <= 0 or not np.isfinite(r):
+            raise UsageError(f"--rtg-switch: T must be > 0 and R finite, got {args.rtg_switch!r}")
+        switch = (t, r)
+    model = Path(args.model) if args.model else DEFAULT_MODEL
+    try:
+        load_card(model)
+    except CardError as exc:
+        raise UsageError(f"--model: {exc}") from None
+    return DTOptions(rtgs, str(model), switch)
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     from flightstack.evaluation import run_eval
     from flightstack.planners import load_planners_config
     from flightstack.settings import load_sim_config
 
     planners, suites = _validate_eval(args)
+    dt = _dt_options(args, planners)
     sim = load_sim_config(args.sim_config)
     pcfg = load_planners_config(args.planners_config)
     out = Path(args.out)
     _check_out_dir(out)
     command = "flightstack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     results = run_eval(planners, suites, args.episodes, args.seed, out, args.workers, args.sensing, sim, pcfg,
-                       command=command, progress=not args.no_progress)
+                       command=command, progress=not args.no_progress, dt=dt)
     print((out / "table.md").read_text())
     print(f"results: {out / 'results.json'}  plots: {out / 'plots'}")
     return 0 if results["complete"] else 1
@@ -168,8 +214,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         figures = bench_planners(args.steps)
     else:
         from perception.bench import bench_perception
+        from sim.camera import bench_renderer
 
-        figures = bench_perception(args.steps)
+        figures = bench_perception(args.steps, render=bench_renderer())
     print(json.dumps(figures, indent=2))
     return 0
 

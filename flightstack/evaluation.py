@@ -44,10 +44,34 @@ class EvalJob:
     out_dir: str
     reference: bool = False
     """Flown only as the DTW reference (medial on grid worlds when it was not asked for)."""
+    rtg: float | None = None
+    """The DT's RTG (None for experts)."""
+    model_dir: str | None = None
+    rtg_switch: tuple[float, float] | None = None
+    """(time after start s, new RTG) for the mid-flight switch."""
+
+    @property
+    def label(self) -> str:
+        """Row name: the planner, or ``dt@RTG`` (``dt@A>B@Ts`` with a switch)."""
+        if self.rtg is None:
+            return self.planner
+        label = f"dt@{self.rtg:g}"
+        if self.rtg_switch:
+            label += f">{self.rtg_switch[1]:g}@{self.rtg_switch[0]:g}s"
+        return label
 
 
-def episode_name(suite: str, seed: int, planner: str) -> str:
-    return f"{suite}-{seed}-{planner}"
+def episode_name(suite: str, seed: int, label: str) -> str:
+    return f"{suite}-{seed}-{label.replace('@', '-rtg').replace('>', '-to')}"
+
+
+def _planner(job: EvalJob):
+    planner = make_planner(job.planner, job.planners, job.model_dir, job.rtg)
+    if job.rtg_switch:
+        from planner.policy import ScheduledRTG
+
+        planner = ScheduledRTG(planner, [job.rtg_switch])
+    return planner
 
 
 def run_job(job: EvalJob) -> dict[str, Any]:
@@ -55,20 +79,20 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     spec = make_world(job.suite, job.seed, job.sim.worlds)
     world = World(spec)
-    planner = make_planner(job.planner, job.planners)
+    planner = _planner(job)
     sensing = make_sensing(job.sensing, world, job.sim.observation, seed=job.seed)
     log = fly(world, planner, sensing, job.sim.observation, job.sim.episode, job.sim.dynamics, seed=job.seed)
-    row = {"planner": job.planner, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
-           "reference": job.reference}
+    row = {"planner": job.planner, "label": job.label, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
+           "reference": job.reference, "rtg": job.rtg, "rtg_switch": list(job.rtg_switch) if job.rtg_switch else None}
     row.update(metrics.episode_metrics(world, log.t, log.pos, log.outcome, log.plan_ms, log.wall_s))
     row["no_plan_steps"] = sum(1 for e in log.events if e["kind"] == "no_plan")
-    name = episode_name(job.suite, job.seed, job.planner)
+    name = episode_name(job.suite, job.seed, job.label)
     row["episode_file"] = f"episodes/{name}.json"
     doc = {"planner": job.planner, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
            "world": spec.to_json(), "config": to_dict(job.sim), "planner_config": to_dict(job.planners),
            "metrics": row, "events": log.events, "t": log.t, "pos": log.pos, "vel": log.vel, "yaw": log.yaw}
     _write_json(Path(job.out_dir) / row["episode_file"], doc)
-    return {**row, "_pos": log.pos}
+    return {**row, "_pos": log.pos, "_t": log.t, "_vel": log.vel}
 
 
 def _write_json(path: Path, doc: Any) -> None:
@@ -78,8 +102,17 @@ def _write_json(path: Path, doc: Any) -> None:
     tmp.replace(path)
 
 
+@dataclass(frozen=True)
+class DTOptions:
+    """How DT rows are flown: one row per RTG value."""
+
+    rtgs: tuple[float, ...] = ()
+    model_dir: str | None = None
+    rtg_switch: tuple[float, float] | None = None
+
+
 def _jobs(planners: list[str], suites: list[str], episodes: int, seed: int, sensing: str, sim: SimConfig,
-          pcfg: PlannersConfig, out: Path) -> list[EvalJob]:
+          pcfg: PlannersConfig, out: Path, dt: DTOptions) -> list[EvalJob]:
     jobs = []
     for suite in suites:
         for i in range(episodes):
@@ -89,17 +122,22 @@ def _jobs(planners: list[str], suites: list[str], episodes: int, seed: int, sens
                 names.append("medial")
                 refs.add("medial")
             for p in names:
-                jobs.append(EvalJob(suite, seed + i, p, sensing, sim, pcfg, str(out), reference=p in refs))
+                if p == "dt":
+                    for rtg in dt.rtgs or (None,):
+                        jobs.append(EvalJob(suite, seed + i, p, sensing, sim, pcfg, str(out), rtg=rtg,
+                                            model_dir=dt.model_dir, rtg_switch=dt.rtg_switch))
+                else:
+                    jobs.append(EvalJob(suite, seed + i, p, sensing, sim, pcfg, str(out), reference=p in refs))
     return jobs
 
 
 def run_eval(planners: list[str], suites: list[str], episodes: int, seed: int, out: Path, workers: int,
              sensing: str, sim: SimConfig, pcfg: PlannersConfig, command: str = "",
-             progress: bool = True) -> dict[str, Any]:
+             progress: bool = True, dt: DTOptions | None = None) -> dict[str, Any]:
     """Run the evaluation and write results.json, table.md, episodes/ and plots/ under ``out``."""
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     (out / "plots").mkdir(parents=True, exist_ok=True)
-    jobs = _jobs(planners, suites, episodes, seed, sensing, sim, pcfg, out)
+    jobs = _jobs(planners, suites, episodes, seed, sensing, sim, pcfg, out, dt or DTOptions())
     rows: list[dict[str, Any]] = []
     complete = True
     bar = tqdm(total=len(jobs), desc="eval", unit="ep", disable=not progress, file=sys.stderr)
@@ -113,27 +151,40 @@ def run_eval(planners: list[str], suites: list[str], episodes: int, seed: int, o
                 for fut in as_completed([pool.submit(run_job, job) for job in jobs]):
                     rows.append(fut.result())
                     bar.update()
-            rows.sort(key=lambda r: (r["suite"], r["seed"], r["planner"]))
+            rows.sort(key=lambda r: (r["suite"], r["seed"], r["label"]))
     except KeyboardInterrupt:
         complete = False
         print("interrupted: writing results for the episodes flown so far", file=sys.stderr)
     finally:
         bar.close()
     _add_dtw(rows)
-    from flightstack.evalreport import plot_worlds, render_table
+    from flightstack.evalreport import plot_rtg_switch, plot_worlds, render_table
 
     plot_worlds(rows, sim, out / "plots")
+    if dt and dt.rtg_switch:
+        plot_rtg_switch(rows, sim, out / "plots")
     for r in rows:
-        r.pop("_pos", None)
+        for key in ("_pos", "_t", "_vel"):
+            r.pop(key, None)
     summary = summarize(rows)
     results = {"command": command, "complete": complete, "sensing": sensing, "seed": seed, "episodes": rows,
                "summary": summary}
     _write_json(out / "results.json", results)
-    table = render_table(summary, suites, [p for p in planners], command)
+    table = render_table(summary, suites, _row_order(planners, rows), command)
     tmp = out / "table.md.tmp"
     tmp.write_text(table)
     tmp.replace(out / "table.md")
     return results
+
+
+def _row_order(planners: list[str], rows: list[dict[str, Any]]) -> list[str]:
+    """Table rows in the order the planners were asked for, DT rows by ascending RTG."""
+    dt_labels = sorted({r["label"] for r in rows if r["planner"] == "dt"},
+                       key=lambda lab: next(r["rtg"] or 0.0 for r in rows if r["label"] == lab))
+    order: list[str] = []
+    for p in planners:
+        order += dt_labels if p == "dt" else [p]
+    return order
 
 
 def _add_dtw(rows: list[dict[str, Any]]) -> None:
@@ -146,12 +197,13 @@ def _add_dtw(rows: list[dict[str, Any]]) -> None:
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per planner and suite: success rate and collisions over all episodes; the flight figures (distance,
-    speed, time, safety) are means over the successful episodes, as the paper's tables average flights."""
+    """Per row label (the planner, or ``dt@RTG``) and suite: success rate and collisions over all episodes; the
+    flight figures (distance, speed, time, safety) are means over the successful episodes, as the paper's tables
+    average flights."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         if not r.get("reference"):
-            groups[(r["planner"], r["suite"])].append(r)
+            groups[(r["label"], r["suite"])].append(r)
     out: dict[str, Any] = {}
     for (planner, suite), rs in sorted(groups.items()):
         ok = [r for r in rs if r["success"]]

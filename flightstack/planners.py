@@ -5,18 +5,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from planner.experts.vigo import VigoConfig, VigoPlanner
-
 from flightstack.config import CONFIG_DIR, load
 from planner.experts.ego import SAFE_EGO_CONFIG, EgoConfig, EgoPlanner
 from planner.experts.medial import MedialConfig, MedialPlanner
+from planner.experts.vigo import VigoConfig, VigoPlanner
 from planner.observation import ObservationConfig
 from planner.protocol import Planner
 from planner.rollout import MapSource
 from sim.world import World
 
 EXPERT_NAMES = ("medial", "ego", "safe-ego", "vigo")
+PLANNER_NAMES = (*EXPERT_NAMES, "dt")
 SENSING_NAMES = ("oracle", "camera")
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "dt-default"
 
 
 @dataclass(frozen=True)
@@ -31,8 +32,13 @@ def load_planners_config(path: Path | str | None = None) -> PlannersConfig:
     return load(PlannersConfig, path or CONFIG_DIR / "planners.yaml")
 
 
-def make_planner(name: str, cfg: PlannersConfig) -> Planner:
-    """A fresh planner by command-line name."""
+def make_planner(name: str, cfg: PlannersConfig, model_dir: Path | str | None = None,
+                 rtg: float | None = None) -> Planner:
+    """A fresh planner by command-line name; ``dt`` loads ``model_dir`` (default: the shipped model)."""
+    if name == "dt":
+        from planner.policy import DTPlanner
+
+        return DTPlanner(model_dir or DEFAULT_MODEL, rtg=rtg)
     if name == "medial":
         return MedialPlanner(cfg.medial)
     if name == "ego":
@@ -41,7 +47,7 @@ def make_planner(name: str, cfg: PlannersConfig) -> Planner:
         return EgoPlanner(cfg.safe_ego, name="safe-ego")
     if name == "vigo":
         return VigoPlanner(cfg.vigo)
-    raise ValueError(f"unknown planner {name!r} (choose from {', '.join(EXPERT_NAMES)})")
+    raise ValueError(f"unknown planner {name!r} (choose from {', '.join(PLANNER_NAMES)})")
 
 
 def make_sensing(name: str, world: World, obs_cfg: ObservationConfig, seed: int = 0) -> MapSource:
@@ -51,7 +57,9 @@ def make_sensing(name: str, world: World, obs_cfg: ObservationConfig, seed: int 
 
         return OracleSensing(world, obs_cfg)
     if name == "camera":
+        from flightstack.settings import load_perception_config
         from sim.camera_sensing import CameraSensing
 
-        return CameraSensing(world, obs_cfg, seed=seed)
+        pcfg = load_perception_config()
+        return CameraSensing(world, obs_cfg, pcfg.camera_sensing_config(), pcfg.voxel_map, seed=seed)
     raise ValueError(f"unknown sensing {name!r} (choose from {', '.join(SENSING_NAMES)})")

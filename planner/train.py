@@ -97,8 +97,8 @@ def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: Train
         opt.step()
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
-            history.append({"step": step, "train": float(loss), **_ae_val(enc, dec, data, va, pos_weight)})
-            bar.set_postfix(loss=f"{float(loss):.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
+            history.append({"step": step, "train": loss.item(), **_ae_val(enc, dec, data, va, pos_weight)})
+            bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
             _save(ckpt, {"enc": enc.state_dict(), "dec": dec.state_dict(), "opt": opt.state_dict(), "step": step,
                          "history": history})
@@ -171,9 +171,9 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         sched.step()
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
-            history.append({"step": step, "train": float(loss), "lr": sched.get_last_lr()[0],
+            history.append({"step": step, "train": loss.item(), "lr": sched.get_last_lr()[0],
                             **_dt_val(model, data, latents, norm, va, k)})
-            bar.set_postfix(loss=f"{float(loss):.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
+            bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
             model.train()
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
             _save(ckpt, {"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),

@@ -7,6 +7,7 @@ each inside a clear disc. The same (suite, seed, config) always gives the same w
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,6 +69,11 @@ class WorldsConfig:
     random: RandomWorldConfig = field(default_factory=RandomWorldConfig)
 
 
+def _plain(cfg: WorldsConfig) -> dict:
+    """The config as JSON-native data (lists, not tuples), so a spec equals its JSON round trip."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+
 def _start_goal(rng: np.random.Generator, lay: LayoutConfig) -> tuple[np.ndarray, np.ndarray]:
     cy = lay.width_m / 2.0
     z = -lay.altitude_m
@@ -107,7 +113,7 @@ def grid_world(seed: int, cfg: WorldsConfig) -> WorldSpec:
                 obstacles.append(cylinder((x, y), radius, h))
     obstacles = _clear(obstacles, [start, goal], lay.clear_radius_m)
     params = {"spacing_m": spacing, "pillar_radius_m": radius, "square": square,
-              "config": dataclasses.asdict(cfg)}
+              "config": _plain(cfg)}
     return WorldSpec("grid", int(seed), params, tuple(start), tuple(goal),
                      ((0.0, lay.length_m), (0.0, lay.width_m)), tuple(obstacles))
 
@@ -144,7 +150,7 @@ def random_world(seed: int, cfg: WorldsConfig) -> WorldSpec:
         obstacles.append(ob)
         centers = np.vstack([centers, c])
         bounds = np.append(bounds, br)
-    params = {"count_target": n_target, "count": len(obstacles), "config": dataclasses.asdict(cfg)}
+    params = {"count_target": n_target, "count": len(obstacles), "config": _plain(cfg)}
     return WorldSpec("random", int(seed), params, tuple(start), tuple(goal),
                      ((x_lo, x_hi), (y_lo, y_hi)), tuple(obstacles))
 

@@ -7,8 +7,8 @@ from flightstack.planners import EXPERT_NAMES, PlannersConfig, make_planner
 from planner.observation import ObservationConfig, build_observation, window_origin
 from planner.protocol import Planner
 from planner.trajectory import Trajectory
-from sim.oracle import OracleSensing
 from sim.dynamics import VehicleState
+from sim.oracle import OracleSensing
 from sim.world import World, WorldSpec, cylinder
 
 CFG = ObservationConfig()

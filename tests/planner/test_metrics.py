@@ -16,7 +16,7 @@ def test_dtw_is_zero_for_the_same_path_at_any_speed_and_the_offset_otherwise():
     a = np.stack([s, np.zeros_like(s), np.full_like(s, -1.5)], axis=1)
     slow = np.stack([np.linspace(0, 10, 400), np.zeros(400), np.full(400, -1.5)], axis=1)
     assert metrics.dtw_error(a, slow) < 1e-9
-    shifted = a + [0.0, 0.3, 0.0]
+    shifted = a + np.array([0.0, 0.3, 0.0])
     np.testing.assert_allclose(metrics.dtw_error(a, shifted), 0.3, atol=1e-9)
 
 

@@ -1,0 +1,152 @@
+"""The learned planner end to end, tiny: collect → train a few steps → export → parity → fly → bad inputs."""
+
+import json
+import logging
+import shutil
+
+import numpy as np
+import pytest
+
+from flightstack.cli import main
+from planner.card import CardError, load_card
+from planner.dataset import decode, load_manifest, trajectory_files
+
+TINY_TRAIN = """
+seed: 0
+n_step: 2
+val_fraction: 0.3
+checkpoint_every: 10
+ae: {channels: [4, 8, 8], latent_dim: 16}
+ae_train: {steps: 12, batch: 8, val_every: 6}
+dt: {embed_dim: 32, n_layer: 1, n_head: 2, context_len: 4}
+dt_train: {steps: 16, batch: 8, warmup_steps: 4, val_every: 8}
+"""
+TINY_COLLECT = """
+per_world: 2
+experts: [ego, medial]
+"""
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    root = tmp_path_factory.mktemp("learn")
+    (root / "train.yaml").write_text(TINY_TRAIN)
+    (root / "collect.yaml").write_text(TINY_COLLECT)
+    data = root / "data"
+    assert main(["collect", "--suite", "grid,random", "--trajectories", "4", "--out", str(data), "--workers", "2",
+                 "--sensing", "oracle", "--config", str(root / "collect.yaml"), "--no-progress"]) == 0
+    out = root / "model"
+    assert main(["train", "--data", str(data), "--out", str(out), "--config", str(root / "train.yaml"),
+                 "--no-progress"]) == 0
+    return root, data, out
+
+
+def test_collect_writes_records_and_a_manifest(model):
+    _, data, _ = model
+    manifest = load_manifest(data)
+    assert manifest["trajectories"] == 4
+    assert {f["suite"] for f in manifest["files"]} == {"grid", "random"}  # a new world every 2 trajectories
+    assert set(manifest["per_expert"]) == {"ego", "medial"}
+    assert len(manifest["digest"]) == 64
+    rec = decode(trajectory_files(data)[0])
+    assert rec.o_map(tuple(rec.meta["obs_shape"])).shape == (rec.steps, 100, 100, 10)
+    assert rec.action.shape == (rec.steps, 9) and np.all(np.isfinite(rec.action))
+    assert rec.done[-1] and not rec.done[:-1].any()
+    assert manifest["bytes_per_step"] < 12_500  # bit-packed and compressed
+
+
+def test_collect_resumes_and_refuses_other_settings(model, capsys):
+    root, data, _ = model
+    before = {f.name: f.stat().st_mtime_ns for f in trajectory_files(data)}
+    assert main(["collect", "--suite", "grid,random", "--trajectories", "4", "--out", str(data), "--sensing",
+                 "oracle", "--config", str(root / "collect.yaml"), "--no-progress"]) == 0
+    assert {f.name: f.stat().st_mtime_ns for f in trajectory_files(data)} == before  # nothing re-flown
+    capsys.readouterr()
+    code = main(["collect", "--suite", "grid", "--trajectories", "4", "--out", str(data), "--sensing", "oracle",
+                 "--config", str(root / "collect.yaml"), "--no-progress"])
+    assert code == 2 and "other settings" in capsys.readouterr().err
+
+
+def test_train_exports_onnx_card_curves_with_parity(model):
+    _, _, out = model
+    card = load_card(out)
+    for key in ("obs_shape", "context_len", "action_norm", "rtg_scale", "n_step", "horizon_s", "rtg_range",
+                "rtg_default", "data_digest", "onnx_sha256"):
+        assert key in card.data
+    assert card["context_len"] == 4 and card["obs_shape"] == [100, 100, 10]
+    for kind in ("random", "dataset"):
+        assert card["parity"][kind]["encoder_max_abs_err"] <= 1e-4
+        assert card["parity"][kind]["dt_max_abs_err"] <= 1e-4
+    assert (out / "loss_autoencoder.png").exists() and (out / "loss_dt.png").exists()
+    lo, hi = card.rtg_range
+    assert lo <= card["rtg_default"] <= hi
+
+
+def test_dt_flies_an_episode_through_eval(model):
+    root, _, out = model
+    res = root / "eval"
+    code = main(["eval", "--planners", "dt", "--model", str(out), "--rtg", "0.5,3", "--suite", "grid",
+                 "--episodes", "1", "--seed", "900000", "--out", str(res), "--workers", "1", "--no-progress",
+                 "--sim-config", str(_short_sim(root))])
+    assert code == 0
+    results = json.loads((res / "results.json").read_text())
+    dt = [e for e in results["episodes"] if e["planner"] == "dt"]
+    assert sorted(e["rtg"] for e in dt) == [0.5, 3.0]
+    assert all(e["n_plans"] > 5 for e in dt)
+
+
+def _short_sim(root):
+    path = root / "short.yaml"
+    path.write_text("episode: {time_limit_s: 8.0}\n")
+    return path
+
+
+def test_card_that_does_not_match_its_files_fails_at_load(model, tmp_path):
+    _, _, out = model
+    bad = tmp_path / "m"
+    shutil.copytree(out, bad, ignore=shutil.ignore_patterns("checkpoints"))
+    (bad / "dt.onnx").write_bytes((bad / "dt.onnx").read_bytes() + b"\0")
+    with pytest.raises(CardError, match="does not match the card"):
+        load_card(bad)
+    shutil.copy(out / "dt.onnx", bad / "dt.onnx")
+    card = json.loads((bad / "card.json").read_text())
+    card["context_len"] = 7
+    (bad / "card.json").write_text(json.dumps(card))
+    with pytest.raises(CardError, match="declares inputs"):
+        load_card(bad)
+    (bad / "encoder.onnx").unlink()
+    with pytest.raises(CardError, match=r"encoder file encoder\.onnx is missing"):
+        load_card(bad)
+
+
+def test_rtg_outside_range_is_clamped_with_one_warning(model, caplog):
+    from planner.policy import DTPlanner
+
+    _, _, out = model
+    p = DTPlanner(out)
+    lo, hi = p.card.rtg_range
+    with caplog.at_level(logging.WARNING, logger="planner.policy"):
+        assert p.set_rtg(hi + 100.0) == hi
+        assert p.set_rtg(hi + 100.0) == hi
+        assert p.set_rtg(lo - 5.0) == lo
+    assert len([r for r in caplog.records if "outside" in r.message]) == 2  # one per new out-of-range request
+
+
+def test_non_finite_output_gives_no_plan(model):
+    from planner.observation import ObservationConfig, build_observation
+    from planner.policy import DTPlanner
+
+    _, _, out = model
+    p = DTPlanner(out)
+    cfg = ObservationConfig()
+    obs = build_observation(0.0, np.zeros(cfg.shape, np.uint8), np.zeros(3), np.array([1.0, 1.0, -1.5]),
+                            np.zeros(3), np.zeros(3), np.array([20.0, 1.0, -1.5]), cfg)
+    assert p.plan(obs) is not None
+
+    class NaNSession:
+        def run(self, *_args, **_kw):
+            return [np.full((1, p.k, 9), np.nan, np.float32)]
+
+    p._dt = NaNSession()
+    assert p.plan(obs) is None
+    assert len(p._ctx) == 1  # the bad step did not enter the context
