@@ -1,6 +1,6 @@
 # `flightstack collect`: which experts fly, how often the world changes, how actions are fitted.
 per_world: 100              # trajectories per world before a new world (the paper: 100)
-experts: [medial, ego, vigo, safe-ego]   # round robin over trajectories
+experts: [medial, ego, vigo]  # round robin; Safe EGO flies like EGO (docs/decisions.md D11), so it adds no diversity
 horizon_s: 2.0              # the action quintic's horizon (the seed authors' 2.0 s)
 fit_samples: 20             # samples of the executed reference the action is fitted to
 lateral_spread_m: 8.0       # start and goal within +-8 m of the world's centre line

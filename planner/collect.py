@@ -27,7 +27,7 @@ from planner.trajectory import Trajectory
 class CollectConfig:
     per_world: int = field(default=100, metadata={"min": 1})
     """Trajectories flown in one world before the next world (the paper: 100)."""
-    experts: tuple[str, ...] = ("medial", "ego", "vigo", "safe-ego")
+    experts: tuple[str, ...] = ("medial", "ego", "vigo")
     horizon_s: float = field(default=2.0, metadata={"min": 0.5, "max": 10.0})
     """Horizon of the action quintic (the seed authors' 2.0 s)."""
     fit_samples: int = field(default=20, metadata={"min": 4})
