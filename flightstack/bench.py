@@ -49,3 +49,72 @@ def bench_planners(steps: int = 60, seed: int = 1000) -> dict[str, Any]:
                      "plan_ms_max": round(float(a.max()), 3), "plan_calls": len(a),
                      "realtime_factor": round(sim_s / wall_s, 1)}
     return out
+
+
+def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any]:
+    """``dt_step_ms``: one DT plan step (encoder + DT + quintic) in onnxruntime on one thread, median over the
+    observations of a real flight; ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread)."""
+    _single_thread()
+    import time
+
+    from flightstack.settings import load_sim_config
+    from planner.policy import DTPlanner
+
+    sim = load_sim_config()
+    observations = _observations(sim, max(steps, 10), seed)
+    planner = DTPlanner(model_dir, threads=1)
+    planner.reset(observations[0].goal_ned_m)
+    ms, enc_ms = [], []
+    for obs in observations:
+        planner._last_map = None  # every step is a new camera map onboard: no latent reuse in the figure
+        t0 = time.perf_counter()
+        planner.encode(obs.o_map)
+        t1 = time.perf_counter()
+        planner._last_map = None
+        planner.plan(obs)
+        ms.append((time.perf_counter() - t1) * 1e3)
+        enc_ms.append((t1 - t0) * 1e3)
+    out = {"model": str(model_dir), "steps": len(ms), "dt_step_ms": round(float(np.median(ms)), 3),
+           "dt_step_p95_ms": round(float(np.percentile(ms, 95)), 3),
+           "encoder_ms": round(float(np.median(enc_ms)), 3)}
+    out.update(_torch_step(model_dir, planner, observations))
+    return out
+
+
+def _observations(sim: Any, n: int, seed: int) -> list:
+    """The observations of an EGO-style flight (grid world ``seed``, oracle sensing), first ``n``."""
+    from flightstack.planners import load_planners_config, make_planner
+    from planner.rollout import fly
+    from sim.oracle import OracleSensing
+    from sim.world import World
+    from sim.worlds import make_world
+
+    world = World(make_world("grid", seed, sim.worlds))
+    seen: list = []
+    fly(world, make_planner("ego", load_planners_config()), OracleSensing(world, sim.observation), sim.observation,
+        sim.episode, sim.dynamics, seed=seed, on_step=lambda obs, _t, _s: seen.append(obs))
+    return (seen * (n // len(seen) + 1))[:n]
+
+
+def _torch_step(model_dir: str, planner: Any, observations: list) -> dict[str, Any]:
+    import time
+
+    try:
+        import torch
+
+        from planner.export import load_torch_model
+    except ImportError:
+        return {"dt_step_torch_ms": None, "torch": "not installed (pip install 'flightstack[train]')"}
+    torch.set_num_threads(1)
+    enc, model = load_torch_model(model_dir)
+    k = planner.k
+    ms = []
+    with torch.no_grad():
+        for obs in observations:
+            t0 = time.perf_counter()
+            z = enc(torch.from_numpy(obs.o_map.astype(np.float32)[None]))
+            x = (torch.zeros(1, k, 1), z[:, None].expand(1, k, -1).contiguous(), torch.zeros(1, k, 12),
+                 torch.zeros(1, k, 9), torch.ones(1, k))
+            model(*x)
+            ms.append((time.perf_counter() - t0) * 1e3)
+    return {"dt_step_torch_ms": round(float(np.median(ms)), 3), "torch_threads": 1}

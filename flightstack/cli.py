@@ -68,8 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_parsers(sub)
 
     bn = sub.add_parser("bench", help="speed figures as JSON")
-    bn.add_argument("what", choices=["planners", "perception"])
+    bn.add_argument("what", choices=["planners", "perception", "planner"],
+                    help="planners: the experts; planner: the DT (onnxruntime vs torch); perception: the map chain")
     bn.add_argument("--steps", type=int, default=60, help="samples per figure")
+    bn.add_argument("--model", default=None, help="bench planner: model directory (default models/dt-default)")
     return p
 
 
@@ -212,6 +214,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from flightstack.bench import bench_planners
 
         figures = bench_planners(args.steps)
+    elif args.what == "planner":
+        from flightstack.bench import bench_dt
+        from flightstack.planners import DEFAULT_MODEL
+        from planner.card import CardError, load_card
+
+        model = args.model or str(DEFAULT_MODEL)
+        try:
+            load_card(model)
+        except CardError as exc:
+            raise UsageError(f"--model: {exc}") from None
+        figures = bench_dt(model, args.steps)
     else:
         from perception.bench import bench_perception
         from sim.camera import bench_renderer

@@ -17,6 +17,7 @@ from planner.dt_model import DecisionTransformer, MapEncoder
 from planner.train_data import Normalization, StepData, windows
 
 DT_INPUTS = ("rtg", "latent", "target", "action", "mask")
+TORCH_WEIGHTS = "torch_weights.pt"
 
 
 def _export(module: torch.nn.Module, args: tuple, path: Path, inputs: list[str], outputs: list[str]) -> None:
@@ -106,4 +107,21 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
         "evaluation": None,
     }
     (out / CARD_FILE).write_text(json.dumps(card, indent=1))
+    # Weights only (no optimizer state): the torch side of `flightstack bench planner` and of parity checks.
+    torch.save({"encoder": enc.state_dict(), "dt": model.state_dict(), "ae": to_dict(cfg.ae),
+                "dt_config": to_dict(cfg.dt), "obs_shape": list(data.obs_shape)}, out / TORCH_WEIGHTS)
     return card
+
+
+def load_torch_model(model_dir: Path) -> tuple[MapEncoder, DecisionTransformer]:
+    """The torch twins of a model directory's ONNX graphs (eval mode)."""
+    from flightstack.config import from_dict
+    from planner.dt_model import AEConfig, DTConfig
+
+    w = torch.load(Path(model_dir) / TORCH_WEIGHTS, weights_only=False)
+    ae_cfg, dt_cfg = from_dict(AEConfig, w["ae"]), from_dict(DTConfig, w["dt_config"])
+    enc = MapEncoder(ae_cfg, tuple(w["obs_shape"]))
+    enc.load_state_dict(w["encoder"])
+    model = DecisionTransformer(dt_cfg, ae_cfg.latent_dim)
+    model.load_state_dict(w["dt"])
+    return enc.eval(), model.eval()

@@ -150,3 +150,17 @@ def test_non_finite_output_gives_no_plan(model):
     p._dt = NaNSession()
     assert p.plan(obs) is None
     assert len(p._ctx) == 1  # the bad step did not enter the context
+
+
+def test_bench_planner_reports_onnxruntime_and_torch_step_times(model, capsys):
+    _, _, out = model
+    assert main(["bench", "planner", "--model", str(out), "--steps", "10"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["dt_step_ms"] > 0 and figures["dt_step_torch_ms"] > 0
+    assert figures["steps"] == 10
+
+
+def test_bench_planner_without_a_model_is_one_line(tmp_path, capsys):
+    assert main(["bench", "planner", "--model", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no model card" in err[0]
