@@ -67,6 +67,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_parsers(sub)
 
+    rs = sub.add_parser("results", help="held-out evaluation of the DT beside the experts -> docs/results.md")
+    rs.add_argument("--model", default=None, help="model directory (default models/dt-default)")
+    rs.add_argument("--rtg", default="0.5,2,4,6,8,10", help="comma-separated RTG values (>= 5 for the trend)")
+    rs.add_argument("--episodes", type=int, default=10, help="held-out worlds per suite")
+    rs.add_argument("--switch", default="15:0.5:10", metavar="T:R0:R1", help="the mid-flight RTG switch run")
+    rs.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    rs.add_argument("--runs", default="runs/results", help="where the evaluation runs go")
+    rs.add_argument("--out", default="docs/results.md")
+
     bn = sub.add_parser("bench", help="speed figures as JSON")
     bn.add_argument("what", choices=["planners", "perception", "planner"],
                     help="planners: the experts; planner: the DT (onnxruntime vs torch); perception: the map chain")
@@ -207,6 +216,35 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0 if ep["success"] else 1
 
 
+def cmd_results(args: argparse.Namespace) -> int:
+    from flightstack.planners import DEFAULT_MODEL, load_planners_config
+    from flightstack.results import build_report
+    from flightstack.settings import load_sim_config
+    from planner.card import CardError, load_card
+
+    model = Path(args.model) if args.model else DEFAULT_MODEL
+    try:
+        load_card(model)
+    except CardError as exc:
+        raise UsageError(f"--model: {exc}") from None
+    try:
+        rtgs = tuple(sorted(float(v) for v in _csv(args.rtg)))
+        t_sw, r0, r1 = (float(v) for v in args.switch.split(":"))
+    except ValueError:
+        raise UsageError(f"--rtg / --switch: expected numbers (got {args.rtg!r}, {args.switch!r})") from None
+    if len(rtgs) < 2 or args.episodes < 1 or args.workers < 1:
+        raise UsageError("--rtg needs at least two values, --episodes and --workers at least 1")
+    out = Path(args.out)
+    _check_out_dir(out.parent)
+    report = build_report(model, rtgs, args.episodes, args.workers, Path(args.runs), out, load_sim_config(),
+                          load_planners_config(), (t_sw, r0, r1))
+    for sensing, claims in report["claims"].items():
+        for c in claims:
+            print(f"[{sensing}] {'PASS' if c['holds'] else 'FAIL'}  {c['claim']}: {c['measured']}")
+    print(f"report: {out}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.steps < 1:
         raise UsageError(f"--steps: must be at least 1, got {args.steps}")
@@ -239,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
 
     os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
     args = build_parser().parse_args(argv)
-    handlers = {"eval": cmd_eval, "sim": cmd_sim, "bench": cmd_bench, "collect": cmd_collect, "train": cmd_train}
+    handlers = {"eval": cmd_eval, "sim": cmd_sim, "bench": cmd_bench, "collect": cmd_collect, "train": cmd_train,
+                "results": cmd_results}
     try:
         return handlers[args.cmd](args)
     except (UsageError, LearnUsageError, ConfigError) as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -32,6 +33,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--data", required=True)
     tr.add_argument("--out", required=True, help="model directory, e.g. models/NAME")
     tr.add_argument("--config", default=None, help="training YAML (default config/train.yaml)")
+    tr.add_argument("--n-step", default=None, help="override the config's N-step RTG: N, or 'episode' (ablation)")
     tr.add_argument("--no-progress", action="store_true")
 
 
@@ -87,6 +89,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     if not (data / "manifest.json").exists():
         raise LearnUsageError(f"--data {data}: no manifest.json (make one with `flightstack collect`)")
     cfg = load(TrainConfig, args.config or CONFIG_DIR / "train.yaml")
+    if args.n_step is not None:
+        if args.n_step == "episode":
+            cfg = dataclasses.replace(cfg, n_step=None)
+        elif args.n_step.isdigit() and int(args.n_step) >= 1:
+            cfg = dataclasses.replace(cfg, n_step=int(args.n_step))
+        else:
+            raise LearnUsageError(f"--n-step: expected a positive integer or 'episode', got {args.n_step!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = train(data, out, cfg, progress=not args.no_progress)

@@ -19,6 +19,7 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
+from planner.dataset import load_manifest
 from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from planner.train_data import Normalization, StepData, fit_normalization, load_steps, split_by_world, windows
 
@@ -50,6 +51,8 @@ class TrainConfig:
     n_step: int | None = field(default=2, metadata={"min": 1})
     """N of the N-step RTG; null = whole-episode return-to-go (the ablation's 'w/o N-step')."""
     val_fraction: float = field(default=0.15, metadata={"min": 0.0, "max": 0.9})
+    outcomes: tuple[str, ...] = ("goal",)
+    """Expert flights trained on, by outcome: collided or timed-out flights are not expert behaviour."""
     rtg_scale: float = field(default=100.0, metadata={"min": 1e-6})
     """Reward cells per RTG unit: ``--rtg 1`` asks for 100 occupied cells within δ over the next N steps."""
     action_length_m: float = field(default=1.6, metadata={"min": 0.01})
@@ -228,7 +231,7 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     t0 = time.perf_counter()
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
-    data = load_steps(data_dir, cfg.n_step)
+    data = load_steps(data_dir, cfg.n_step, cfg.outcomes)
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")
@@ -241,7 +244,8 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")
     plot_losses(dt_hist, "phase 2: decision transformer (action MSE)", out / "loss_dt.png")
     rtg_user = data.rtg_raw[tr] / cfg.rtg_scale
-    summary = {"steps": data.n_steps, "train_steps": len(tr), "val_steps": len(va),
+    summary = {"map_res_m": float(load_manifest(data_dir)["settings"]["sim"]["observation"]["res_m"]),
+               "trajectories": len(data.expert), "steps": data.n_steps, "train_steps": len(tr), "val_steps": len(va),
                "worlds": len(set(data.world_key)), "ae_wall_s": round(t1 - t0, 1), "dt_wall_s": round(t2 - t1, 1),
                "ae_final": ae_hist[-1] if ae_hist else None, "dt_final": dt_hist[-1] if dt_hist else None,
                "rtg_percentiles": {p: round(float(np.percentile(rtg_user, p)), 3) for p in (1, 5, 25, 50, 75, 95, 99)}}

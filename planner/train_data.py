@@ -51,16 +51,18 @@ class StepData:
         return bits.reshape(len(idx), *self.obs_shape).astype(np.float32)
 
 
-def load_steps(root: Path, n_step: int | None) -> StepData:
-    """Read every trajectory listed in ``root/manifest.json``; ``n_step`` None = whole-episode RTG."""
+def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",)) -> StepData:
+    """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (an expert flight
+    that collided or timed out is not expert behaviour); ``n_step`` None = whole-episode RTG."""
     manifest = load_manifest(root)
-    if not manifest["files"]:
-        raise ValueError(f"{root}: the manifest lists no trajectories")
+    files = [e for e in manifest["files"] if e["outcome"] in outcomes]
+    if not files:
+        raise ValueError(f"{root}: the manifest lists no trajectories with outcome in {list(outcomes)}")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj")}
     keys, experts = [], []
     offset = 0
     shape = horizon = None
-    for t, entry in enumerate(manifest["files"]):
+    for t, entry in enumerate(files):
         rec = decode(root / entry["file"])
         shape = tuple(rec.meta["obs_shape"])
         horizon = float(rec.meta["horizon_s"])

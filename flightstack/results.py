@@ -1,0 +1,173 @@
+"""`flightstack results`: the learned planner's evidence, in one command, as ``docs/results.md``.
+
+Runs, on held-out worlds (seeds from 900000, never collected nor tuned on): the DT at several RTG values beside
+every expert with camera sensing, the same with oracle sensing, a mid-flight RTG switch, and the DT step
+benchmark; then checks the claims of the learned-planner issue against the measured figures and writes the report
+with its tables and figures. Every number in the report comes from the runs it makes.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+from scipy.stats import spearmanr
+
+from flightstack.evalreport import display_name, render_table
+from flightstack.evaluation import DTOptions, run_eval
+from flightstack.planners import EXPERT_NAMES, PlannersConfig
+from flightstack.settings import SimConfig
+
+HELD_OUT_SEED = 900_000
+
+
+def _dt_rows(results: dict[str, Any], suite: str) -> list[tuple[float, dict[str, Any]]]:
+    rows = [(float(lab.split("@")[1]), s[suite]) for lab, s in results["summary"].items()
+            if lab.startswith("dt@") and suite in s]
+    return sorted(rows)
+
+
+def _pairs(x: list[float], y: list[float | None]) -> tuple[list[float], list[float]]:
+    keep = [(a, b) for a, b in zip(x, y) if b is not None]
+    return [a for a, _ in keep], [b for _, b in keep]
+
+
+def _spearman(x: list[float], y: list[float]) -> float | None:
+    if len(x) < 3 or len(set(y)) < 2:
+        return None
+    return round(float(spearmanr(x, y)[0]), 3)
+
+
+def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """The issue's claims, each with the measured figures and whether it holds."""
+    s = results["summary"]
+    claims = []
+    for suite, key, what in (("grid", "dtw_error_m", "DTW error"), ("random", "obs_count", "obstacle count")):
+        rows = _dt_rows(results, suite)
+        if not rows or "ego" not in s or suite not in s["ego"]:
+            continue
+        low_rtg, low = rows[0]
+        high_rtg, high = rows[-1]
+        ego = s["ego"][suite]
+        claims.append({"claim": f"{suite}: at the safe end (RTG {low_rtg:g}) {what} below EGO-style's",
+                       "measured": f"DT {low[key]} vs EGO-style {ego[key]}",
+                       "holds": low[key] is not None and ego[key] is not None and low[key] < ego[key]})
+        experts = {e: s[e][suite]["flight_time_s"] for e in EXPERT_NAMES
+                   if e in s and suite in s[e] and s[e][suite]["flight_time_s"] is not None}
+        best = min(experts.values()) if experts else None
+        claims.append({"claim": f"{suite}: at the efficient end (RTG {high_rtg:g}) flight time below every expert's",
+                       "measured": f"DT {high['flight_time_s']} s vs fastest expert {best} s "
+                                   f"({min(experts, key=experts.get) if experts else '—'})",
+                       "holds": None not in (high["flight_time_s"], best) and high["flight_time_s"] < best})
+        rtgs = [r for r, _ in rows]
+        rho_t = _spearman(*_pairs(rtgs, [v["flight_time_s"] for _, v in rows]))
+        rho_c = _spearman(*_pairs(rtgs, [v["mean_clearance_m"] for _, v in rows]))
+        claims.append({"claim": f"{suite}: over {len(rows)} RTG values flight time and mean clearance fall as RTG "
+                                "rises (Spearman < 0)",
+                       "measured": f"Spearman(RTG, flight time) = {rho_t}, Spearman(RTG, mean clearance) = {rho_c}",
+                       "holds": len(rows) >= 5 and rho_t is not None and rho_c is not None and rho_t < 0
+                       and rho_c < 0})
+    collisions = {}
+    for lab, per in s.items():
+        if lab.startswith("dt@"):
+            n = sum(v["episodes"] for v in per.values())
+            c = sum(v["collisions"] for v in per.values())
+            collisions[lab] = (c, n)
+    if collisions:
+        worst = max(c / n for c, n in collisions.values())
+        claims.append({"claim": "collision rate ≤ 2.5 % at every RTG",
+                       "measured": ", ".join(f"RTG {lab[3:]}: {c}/{n}" for lab, (c, n) in sorted(
+                           collisions.items(), key=lambda kv: float(kv[0][3:]))),
+                       "holds": worst <= 0.025})
+    return claims
+
+
+def _claims_md(claims: list[dict[str, Any]]) -> list[str]:
+    lines = ["| claim | measured | holds |", "|---|---|:---:|"]
+    lines += [f"| {c['claim']} | {c['measured']} | {'yes' if c['holds'] else '**no**'} |" for c in claims]
+    return lines
+
+
+def _table_body(results: dict[str, Any], suites: list[str], order: list[str]) -> list[str]:
+    table = render_table(results["summary"], suites, order, "")
+    return [ln.replace("## ", "#### ") for ln in table.splitlines()[4:]]  # drop the title and the preamble
+
+
+def _copy_plots(run_dir: Path, dest: Path, prefix: str, count: int) -> list[str]:
+    dest.mkdir(parents=True, exist_ok=True)
+    names = []
+    for suite in ("grid", "random"):
+        for p in sorted((run_dir / "plots").glob(f"{suite}-*.png"))[:count]:
+            target = dest / f"{prefix}-{p.name}"
+            shutil.copy(p, target)
+            names.append(target.name)
+    for p in sorted((run_dir / "plots").glob("rtg-switch-*.png")):
+        target = dest / f"{prefix}-{p.name}"
+        shutil.copy(p, target)
+        names.append(target.name)
+    return names
+
+
+def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, workers: int, runs: Path, out_md: Path,
+                 sim: SimConfig, pcfg: PlannersConfig, switch: tuple[float, float, float]) -> dict[str, Any]:
+    """Run everything and write ``out_md`` (figures beside it in ``<stem>/``). Returns the claims."""
+    from flightstack.bench import bench_dt
+
+    planners = ["dt", *EXPERT_NAMES]
+    dt = DTOptions(rtgs, str(model_dir))
+    order = [f"dt@{r:g}" for r in rtgs] + list(EXPERT_NAMES)
+    t0 = time.perf_counter()
+    cmd = (f"flightstack eval --planners {','.join(planners)} --rtg {','.join(f'{r:g}' for r in rtgs)} "
+           f"--suite both --episodes {episodes} --seed {HELD_OUT_SEED} --model {model_dir}")
+    res = {}
+    for sensing in ("camera", "oracle"):
+        res[sensing] = run_eval(planners, ["grid", "random"], episodes, HELD_OUT_SEED, runs / sensing, workers,
+                                sensing, sim, pcfg, command=f"{cmd} --sensing {sensing} --out {runs / sensing}",
+                                dt=dt)
+    t_sw, r0, r1 = switch
+    res["switch"] = run_eval(["dt"], ["grid", "random"], 1, HELD_OUT_SEED, runs / "switch", workers, "camera", sim,
+                             pcfg, dt=DTOptions((r0,), str(model_dir), (t_sw, r1)))
+    bench = bench_dt(str(model_dir), 60)
+    wall = time.perf_counter() - t0
+    claims = {s: check_claims(res[s]) for s in ("camera", "oracle")}
+    fig_dir = out_md.parent / out_md.stem
+    if fig_dir.exists():
+        shutil.rmtree(fig_dir)
+    figs = {s: _copy_plots(runs / s, fig_dir, s, 2) for s in ("camera", "switch")}
+    for name in ("loss_autoencoder.png", "loss_dt.png"):
+        if (model_dir / name).exists():
+            shutil.copy(model_dir / name, fig_dir / name)
+    card = json.loads((model_dir / "card.json").read_text())
+    lines = [
+        "# Results: the RTG-conditioned DT planner", "",
+        f"Generated by `flightstack results --model {model_dir} --episodes {episodes}` "
+        f"({wall / 60:.0f} min on this machine). Worlds: held-out seeds {HELD_OUT_SEED}–"
+        f"{HELD_OUT_SEED + episodes - 1} of each suite, never collected and never used for tuning. "
+        f"Model `{model_dir}`: trained on `{card['data_digest'][:12]}…`, N-step RTG N = {card['n_step']}, "
+        f"RTG range seen in training [{card['rtg_range'][0]:g}, {card['rtg_range'][1]:g}] "
+        f"({card.get('rtg_units', '')}).", "",
+        "Rows `DT (RTG = r)` are one model flown at each RTG; the experts are the training experts at 0.8 m/s.",
+        "", "## Claims, camera sensing (the drone's own view)", "", *_claims_md(claims["camera"]), "",
+        "## Camera sensing", "", f"Reproduce: `{res['camera']['command']}`", "",
+        *_table_body(res["camera"], ["grid", "random"], order),
+        "## Oracle sensing (ground-truth window), for comparison", "", f"Reproduce: `{res['oracle']['command']}`",
+        "", *_claims_md(claims["oracle"]), "", *_table_body(res["oracle"], ["grid", "random"], order),
+        "## RTG changed mid-flight", "",
+        f"`flightstack eval --planners dt --rtg {r0:g} --rtg-switch {t_sw:g}:{r1:g} --suite both --episodes 1 "
+        f"--seed {HELD_OUT_SEED} --sensing camera --model {model_dir} --out {runs / 'switch'}`", "",
+        *[f"![{n}]({fig_dir.name}/{n})" for n in figs["switch"] if "rtg-switch" in n], "",
+        "## Flights (camera sensing)", "", *[f"![{n}]({fig_dir.name}/{n})" for n in figs["camera"]], "",
+        "## Planner step time", "", "`flightstack bench planner` (one thread, median over 60 steps):", "",
+        "```json", json.dumps(bench, indent=1), "```", "",
+        "## Training", "", f"Loss curves (validation on worlds held out from training): "
+        f"![ae]({fig_dir.name}/loss_autoencoder.png) ![dt]({fig_dir.name}/loss_dt.png)", "",
+        "```json", json.dumps(card.get("training", {}), indent=1), "```", "",
+    ]
+    out_md.write_text("\n".join(lines))
+    (model_dir / "evaluation.json").write_text(json.dumps(
+        {"seeds": [HELD_OUT_SEED, HELD_OUT_SEED + episodes - 1], "claims": claims,
+         "summary": {s: res[s]["summary"] for s in ("camera", "oracle")}, "bench": bench}, indent=1))
+    return {"claims": claims, "wall_s": round(wall, 1), "display": [display_name(o) for o in order]}
