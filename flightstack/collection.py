@@ -106,10 +106,13 @@ def _ray(jobs: list[TrajectoryJob], address: str, args: tuple) -> Iterator[tuple
         import ray
     except ImportError:
         raise CollectError("--ray needs Ray: pip install 'flightstack[cluster]'") from None
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    # 'local' starts a one-node cluster here, bound to loopback only; anything else is an existing cluster.
+    local = {"_node_ip_address": "127.0.0.1", "num_cpus": os.cpu_count()} if address == "local" else {}
     try:
         ray.init(address=None if address == "local" else address, include_dashboard=False,
                  log_to_driver=False, ignore_reinit_error=True,
-                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0"}})
+                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0"}}, **local)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         raise CollectError(f"--ray {address}: cannot connect ({exc})") from None
     remote = ray.remote(fly_job)

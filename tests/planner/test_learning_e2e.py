@@ -164,3 +164,16 @@ def test_bench_planner_without_a_model_is_one_line(tmp_path, capsys):
     assert main(["bench", "planner", "--model", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no model card" in err[0]
+
+
+def test_collect_over_a_local_ray_instance_matches_local_workers(model, tmp_path):
+    pytest.importorskip("ray")
+    root, data, _ = model
+    out = tmp_path / "ray"
+    assert main(["collect", "--suite", "grid,random", "--trajectories", "2", "--out", str(out), "--sensing",
+                 "oracle", "--config", str(root / "collect.yaml"), "--ray", "local", "--no-progress"]) == 0
+    local = {f.name: decode(f) for f in trajectory_files(data)}
+    for f in trajectory_files(out):  # the same trajectory, flown by a Ray worker, is the same data
+        a, b = decode(f), local[f.name]
+        np.testing.assert_array_equal(a.o_map_bits, b.o_map_bits)
+        np.testing.assert_array_equal(a.action, b.action)
