@@ -28,3 +28,8 @@ vigo:                       # ViGO-style: guide points on a shortcut path, two-s
   spacing_m: 0.25
   d_thresh_m: 0.5
   max_rounds: 4             # re-guides, distance weight doubled on each
+
+dt:                         # the DT planner's runtime (the model itself is described by its card)
+  threads: 1                # onnxruntime intra-op threads
+  check_s: 1.0              # each plan's first second is checked against the local map...
+  min_clearance_m: 0.3      # ...and not returned if it comes closer than this (the fallback flies); 0 = off

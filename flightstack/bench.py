@@ -62,7 +62,7 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
 
     sim = load_sim_config()
     observations = _observations(sim, max(steps, 10), seed)
-    planner = DTPlanner(model_dir, threads=1)
+    planner = DTPlanner(model_dir)  # the runtime defaults: one thread, the map check included
     planner.reset(observations[0].goal_ned_m)
     ms, enc_ms = [], []
     for obs in observations:

@@ -28,7 +28,7 @@ from sim.world import World
 from sim.worlds import make_world
 
 SUMMARY_KEYS = ("flight_dist_m", "avg_vel_m_s", "flight_time_s", "dtw_error_m", "obs_count", "min_clearance_m",
-                "mean_clearance_m", "plan_ms_mean", "realtime_factor")
+                "mean_clearance_m", "plan_ms_mean", "realtime_factor", "no_plan_frac")
 
 
 @dataclass(frozen=True)
@@ -86,6 +86,7 @@ def run_job(job: EvalJob) -> dict[str, Any]:
            "reference": job.reference, "rtg": job.rtg, "rtg_switch": list(job.rtg_switch) if job.rtg_switch else None}
     row.update(metrics.episode_metrics(world, log.t, log.pos, log.outcome, log.plan_ms, log.wall_s))
     row["no_plan_steps"] = sum(1 for e in log.events if e["kind"] == "no_plan")
+    row["no_plan_frac"] = round(row["no_plan_steps"] / max(row["n_plans"], 1), 4)
     name = episode_name(job.suite, job.seed, job.label)
     row["episode_file"] = f"episodes/{name}.json"
     doc = {"planner": job.planner, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,

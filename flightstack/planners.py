@@ -10,6 +10,7 @@ from planner.experts.ego import SAFE_EGO_CONFIG, EgoConfig, EgoPlanner
 from planner.experts.medial import MedialConfig, MedialPlanner
 from planner.experts.vigo import VigoConfig, VigoPlanner
 from planner.observation import ObservationConfig
+from planner.policy import DTRuntimeConfig
 from planner.protocol import Planner
 from planner.rollout import MapSource
 from sim.world import World
@@ -26,6 +27,7 @@ class PlannersConfig:
     ego: EgoConfig = field(default_factory=EgoConfig)
     safe_ego: EgoConfig = SAFE_EGO_CONFIG
     vigo: VigoConfig = field(default_factory=VigoConfig)
+    dt: DTRuntimeConfig = field(default_factory=DTRuntimeConfig)
 
 
 def load_planners_config(path: Path | str | None = None) -> PlannersConfig:
@@ -38,7 +40,7 @@ def make_planner(name: str, cfg: PlannersConfig, model_dir: Path | str | None = 
     if name == "dt":
         from planner.policy import DTPlanner
 
-        return DTPlanner(model_dir or DEFAULT_MODEL, rtg=rtg)
+        return DTPlanner(model_dir or DEFAULT_MODEL, rtg=rtg, cfg=cfg.dt)
     if name == "medial":
         return MedialPlanner(cfg.medial)
     if name == "ego":

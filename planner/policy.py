@@ -12,12 +12,14 @@ from __future__ import annotations
 import logging
 import os
 from collections import deque
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from planner import quintic
 from planner.card import ModelCard, load_card
+from planner.localgrid import LocalGrid
 from planner.observation import Observation
 from planner.train_data import Normalization
 from planner.trajectory import Trajectory
@@ -44,12 +46,25 @@ def normalization_from_card(card: ModelCard) -> Normalization:
                          float(card["action_norm"]["horizon_s"]), float(card["rtg_scale"]), float(card["rtg_norm"]))
 
 
+@dataclass(frozen=True)
+class DTRuntimeConfig:
+    threads: int = field(default=1, metadata={"min": 1})
+    check_s: float = field(default=1.0, metadata={"min": 0.0, "max": 10.0})
+    """How much of each plan is checked against the local map before it is returned."""
+    min_clearance_m: float = field(default=0.3, metadata={"min": 0.0})
+    """A plan that comes closer than this to a known obstacle within ``check_s`` is not returned (the fallback
+    flies instead), unless the vehicle is already closer and the plan does not close in; 0 turns it off. The
+    B-spline experts apply the same rule to their own plans."""
+
+
 class DTPlanner:
     """Decision Transformer planner (implements :class:`planner.protocol.Planner`)."""
 
     name = "dt"
 
-    def __init__(self, model_dir: Path | str, rtg: float | None = None, threads: int = 1):
+    def __init__(self, model_dir: Path | str, rtg: float | None = None, cfg: DTRuntimeConfig | None = None):
+        self.cfg = cfg or DTRuntimeConfig()
+        threads = self.cfg.threads
         self.card = load_card(model_dir)
         self.norm = normalization_from_card(self.card)
         self.k = int(self.card["context_len"])
@@ -58,6 +73,8 @@ class DTPlanner:
         self._dt = _session(self.card.path("dt"), threads)
         self._obs_shape = tuple(self.card["obs_shape"])
         self._warned_for: float | None = None
+        self.last_reject: str | None = None
+        """Why the last plan() returned None: 'non_finite' or 'unsafe'."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
         self.reset(np.zeros(3))
 
@@ -103,13 +120,26 @@ class DTPlanner:
         pred = self._predict()
         if pred is None:
             self._ctx.pop()  # a bad output must not become context for the next step
+            self.last_reject = "non_finite"
             return None
         r, z, t, _ = self._ctx[-1]
         self._ctx[-1] = (r, z, t, pred.astype(np.float32))
         tail = self.norm.action_out(pred).reshape(3, 3)
         head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
         traj = Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), self.horizon_s, self.name)
-        return traj if traj.is_finite() else None
+        if not traj.is_finite():
+            self.last_reject = "non_finite"
+            return None
+        if self.cfg.min_clearance_m > 0 and not self._clear(traj, obs):
+            self.last_reject = "unsafe"
+            return None
+        self.last_reject = None
+        return traj
+
+    def _clear(self, traj: Trajectory, obs: Observation) -> bool:
+        t = obs.stamp_s + np.linspace(0.0, min(self.cfg.check_s, traj.duration_s), 11)
+        d = LocalGrid.from_observation(obs).distance(traj.sample(t)[:, :2])
+        return bool(d.min() >= min(self.cfg.min_clearance_m, d[0] - 0.02))
 
     def _predict(self) -> np.ndarray | None:
         k, n = self.k, len(self._ctx)

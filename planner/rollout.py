@@ -103,7 +103,8 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
         if new is None or not new.is_finite():
             new = None
             kept = fallback(traj, state.stamp_s, ep_cfg.fallback)
-            log.event(state.stamp_s, "no_plan", fallback="keep" if kept is traj else "brake")
+            log.event(state.stamp_s, "no_plan", fallback="keep" if kept is traj else "brake",
+                      reason=getattr(planner, "last_reject", None))
             traj = kept
         else:
             traj = new

@@ -53,6 +53,8 @@ class TrainConfig:
     val_fraction: float = field(default=0.15, metadata={"min": 0.0, "max": 0.9})
     outcomes: tuple[str, ...] = ("goal",)
     """Expert flights trained on, by outcome: collided or timed-out flights are not expert behaviour."""
+    reward_timing: str = field(default="next", metadata={"choices": ("next", "current")})
+    """Step t's reward counts the window its action leads to (next, the MDP's r(s_t, a_t)) or its own window."""
     rtg_scale: float = field(default=100.0, metadata={"min": 1e-6})
     """Reward cells per RTG unit: ``--rtg 1`` asks for 100 occupied cells within δ over the next N steps."""
     action_length_m: float = field(default=1.6, metadata={"min": 0.01})
@@ -231,7 +233,7 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     t0 = time.perf_counter()
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
-    data = load_steps(data_dir, cfg.n_step, cfg.outcomes)
+    data = load_steps(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing)
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")

@@ -51,7 +51,18 @@ class StepData:
         return bits.reshape(len(idx), *self.obs_shape).astype(np.float32)
 
 
-def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",)) -> StepData:
+def step_rewards(reward: np.ndarray, timing: str) -> np.ndarray:
+    """Per-step rewards for the RTG. ``next``: step t's reward is the count in the window its action leads to,
+    r(s_t, a_t) read at t + 1 (the last step keeps its own); ``current``: the count in step t's own window."""
+    if timing == "current":
+        return reward
+    if timing == "next":
+        return np.concatenate([reward[1:], reward[-1:]])
+    raise ValueError(f"reward timing must be 'next' or 'current', got {timing!r}")
+
+
+def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",),
+               reward_timing: str = "next") -> StepData:
     """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (an expert flight
     that collided or timed out is not expert behaviour); ``n_step`` None = whole-episode RTG."""
     manifest = load_manifest(root)
@@ -70,7 +81,7 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
         parts["target"].append(rec.o_target)
         parts["action"].append(rec.action)
         parts["reward"].append(rec.reward)
-        parts["rtg"].append(n_step_rtg(rec.reward, n_step))
+        parts["rtg"].append(n_step_rtg(step_rewards(rec.reward, reward_timing), n_step))
         parts["start"].append(np.full(rec.steps, offset))
         parts["traj"].append(np.full(rec.steps, t))
         keys.append(f"{rec.meta['suite']}-{rec.meta['world_seed']}")

@@ -177,3 +177,27 @@ def test_collect_over_a_local_ray_instance_matches_local_workers(model, tmp_path
         a, b = decode(f), local[f.name]
         np.testing.assert_array_equal(a.o_map_bits, b.o_map_bits)
         np.testing.assert_array_equal(a.action, b.action)
+
+
+def test_plan_into_a_known_obstacle_is_not_returned(model):
+    from planner import quintic
+    from planner.observation import ObservationConfig, build_observation
+    from planner.policy import DTPlanner
+    from planner.trajectory import Trajectory
+
+    _, _, out = model
+    p = DTPlanner(out)
+    cfg = ObservationConfig()
+    pos = np.array([1.05, 1.05, -1.45])
+    o_map = np.zeros(cfg.shape, np.uint8)
+    o_map[56:60, :, :] = 1  # a wall 0.5-0.9 m north of the vehicle
+    obs = build_observation(0.0, o_map, np.array([-3.9, -3.9, -1.9]), pos, np.zeros(3), np.zeros(3),
+                            np.array([20.0, 1.0, -1.5]), cfg)
+
+    def moving(v):
+        head = quintic.head_from_state(pos, np.array(v, float), np.zeros(3))
+        return Trajectory.single(0.0, quintic.from_head_tail(head, np.zeros((3, 3))), 2.0)
+
+    assert not p._clear(moving([1.0, 0.0, 0.0]), obs)  # into the wall within a second
+    assert p._clear(moving([-1.0, 0.0, 0.0]), obs)  # away from it
+    assert p._clear(moving([0.0, 1.0, 0.0]), obs)  # along it, 0.5 m off

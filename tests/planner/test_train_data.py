@@ -1,0 +1,56 @@
+import numpy as np
+import pytest
+
+from planner.train_data import StepData, fit_normalization, split_by_world, step_rewards, windows
+
+
+def _data(lengths, worlds):
+    starts, trajs, off = [], [], 0
+    for t, n in enumerate(lengths):
+        starts += [off] * n
+        trajs += [t] * n
+        off += n
+    s = off
+    rng = np.random.default_rng(0)
+    return StepData(np.zeros((s, 1), np.uint8), rng.normal(size=(s, 12)).astype(np.float32),
+                    rng.normal(scale=0.05, size=(s, 9)).astype(np.float32), np.ones(s, np.float32),
+                    rng.uniform(0, 1000, s).astype(np.float32), np.array(starts), np.array(trajs), worlds,
+                    ["ego"] * len(lengths), (1, 1, 8), "d", 2.0)
+
+
+def test_next_window_reward_shifts_by_one_and_keeps_the_last():
+    r = np.array([5, 7, 9])
+    np.testing.assert_array_equal(step_rewards(r, "next"), [7, 9, 9])
+    np.testing.assert_array_equal(step_rewards(r, "current"), r)
+    with pytest.raises(ValueError, match="next"):
+        step_rewards(r, "later")
+
+
+def test_windows_left_pad_inside_their_own_trajectory():
+    data = _data([3, 5], ["grid-1", "grid-1"])
+    idx, mask = windows(data, np.array([1, 7]), 4)
+    np.testing.assert_array_equal(idx[0], [0, 0, 0, 1])  # padding repeats the trajectory's first step
+    np.testing.assert_array_equal(mask[0], [0, 0, 1, 1])
+    np.testing.assert_array_equal(idx[1], [4, 5, 6, 7])  # never reaches back into trajectory 0
+    np.testing.assert_array_equal(mask[1], [1, 1, 1, 1])
+
+
+def test_split_keeps_whole_worlds_apart():
+    worlds = [f"grid-{i}" for i in range(10)]
+    data = _data([4] * 10, worlds)
+    tr, va = split_by_world(data, 0.3, seed=0)
+    assert len(va) > 0 and len(tr) > 0
+    w_tr = {data.world_key[data.traj_of_step[i]] for i in tr}
+    w_va = {data.world_key[data.traj_of_step[i]] for i in va}
+    assert not w_tr & w_va
+    again = split_by_world(data, 0.3, seed=0)
+    np.testing.assert_array_equal(again[1], va)
+
+
+def test_normalization_puts_actions_inside_tanh_and_roundtrips():
+    data = _data([50], ["grid-1"])
+    norm = fit_normalization(data, np.arange(50), 100.0, 1.6)
+    a = norm.action_in(data.action)
+    assert np.abs(a).max() < 1.0 and np.percentile(np.abs(a), 99) <= 0.85
+    inside = np.abs(a) < 0.99
+    np.testing.assert_allclose(norm.action_out(a)[inside], data.action[inside], rtol=1e-5, atol=1e-7)
