@@ -57,7 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--no-progress", action="store_true")
 
     sm = sub.add_parser("sim", help="the main job: one simulated flight, summary and plot")
-    sm.add_argument("--planner", default="medial")
+    sm.add_argument("--planner", default="dt", help="dt (the shipped model) or an expert")
+    sm.add_argument("--rtg", type=float, default=None, help="the DT's RTG (default: the card's)")
+    sm.add_argument("--model", default=None, help="DT model directory (default models/dt-default)")
     sm.add_argument("--suite", default="grid")
     sm.add_argument("--seed", type=int, default=1000)
     sm.add_argument("--sensing", default="oracle")
@@ -192,13 +194,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from flightstack.evaluation import run_eval
-    from flightstack.planners import EXPERT_NAMES, SENSING_NAMES, load_planners_config
+    from flightstack.evaluation import DTOptions, run_eval
+    from flightstack.planners import DEFAULT_MODEL, PLANNER_NAMES, SENSING_NAMES, load_planners_config
     from flightstack.settings import load_sim_config
+    from planner.card import CardError, load_card
     from sim.worlds import SUITES
 
-    if args.planner not in EXPERT_NAMES:
-        raise UsageError(f"--planner: unknown planner {args.planner!r} (choose from {', '.join(EXPERT_NAMES)})")
+    if args.planner not in PLANNER_NAMES:
+        raise UsageError(f"--planner: unknown planner {args.planner!r} (choose from {', '.join(PLANNER_NAMES)})")
+    dt = DTOptions()
+    if args.planner == "dt":
+        model = Path(args.model) if args.model else DEFAULT_MODEL
+        try:
+            load_card(model)
+        except CardError as exc:
+            raise UsageError(f"--model: {exc} (or fly an expert: --planner medial)") from None
+        dt = DTOptions((args.rtg,) if args.rtg is not None else (), str(model))
     if args.suite not in SUITES:
         raise UsageError(f"--suite: unknown suite {args.suite!r} (choose from {', '.join(SUITES)})")
     if args.sensing not in SENSING_NAMES:
@@ -206,11 +217,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     out = Path(args.out)
     _check_out_dir(out)
     results = run_eval([args.planner], [args.suite], 1, args.seed, out, 1, args.sensing, load_sim_config(),
-                       load_planners_config(), command="flightstack sim", progress=False)
+                       load_planners_config(), command="flightstack sim", progress=False, dt=dt)
     ep = next(e for e in results["episodes"] if e["planner"] == args.planner)
     keys = ("outcome", "flight_dist_m", "flight_time_s", "avg_vel_m_s", "min_clearance_m", "obs_count",
             "plan_ms_mean", "realtime_factor")
-    print(json.dumps({"planner": args.planner, "suite": args.suite, "seed": args.seed,
+    print(json.dumps({"planner": ep["label"], "suite": args.suite, "seed": args.seed, "sensing": args.sensing,
                       **{k: ep[k] for k in keys}}, indent=2))
     print(f"plot: {out / 'plots' / f'{args.suite}-{args.seed}.png'}")
     return 0 if ep["success"] else 1

@@ -112,6 +112,13 @@ class DTOptions:
     rtg_switch: tuple[float, float] | None = None
 
 
+def _default_rtg(model_dir: str | None) -> float:
+    from flightstack.planners import DEFAULT_MODEL
+    from planner.card import load_card
+
+    return float(load_card(model_dir or DEFAULT_MODEL, check_graphs=False)["rtg_default"])
+
+
 def _jobs(planners: list[str], suites: list[str], episodes: int, seed: int, sensing: str, sim: SimConfig,
           pcfg: PlannersConfig, out: Path, dt: DTOptions) -> list[EvalJob]:
     jobs = []
@@ -124,7 +131,7 @@ def _jobs(planners: list[str], suites: list[str], episodes: int, seed: int, sens
                 refs.add("medial")
             for p in names:
                 if p == "dt":
-                    for rtg in dt.rtgs or (None,):
+                    for rtg in dt.rtgs or (_default_rtg(dt.model_dir),):
                         jobs.append(EvalJob(suite, seed + i, p, sensing, sim, pcfg, str(out), rtg=rtg,
                                             model_dir=dt.model_dir, rtg_switch=dt.rtg_switch))
                 else:
