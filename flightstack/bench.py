@@ -97,24 +97,9 @@ def _observations(sim: Any, n: int, seed: int) -> list:
 
 
 def _torch_step(model_dir: str, planner: Any, observations: list) -> dict[str, Any]:
-    import time
-
     try:
-        import torch
-
-        from planner.export import load_torch_model
+        from planner.export import torch_step_ms  # torch: offline only
     except ImportError:
         return {"dt_step_torch_ms": None, "torch": "not installed (pip install 'flightstack[train]')"}
-    torch.set_num_threads(1)
-    enc, model = load_torch_model(model_dir)
-    k = planner.k
-    ms = []
-    with torch.no_grad():
-        for obs in observations:
-            t0 = time.perf_counter()
-            z = enc(torch.from_numpy(obs.o_map.astype(np.float32)[None]))
-            x = (torch.zeros(1, k, 1), z[:, None].expand(1, k, -1).contiguous(), torch.zeros(1, k, 12),
-                 torch.zeros(1, k, 9), torch.ones(1, k))
-            model(*x)
-            ms.append((time.perf_counter() - t0) * 1e3)
+    ms = torch_step_ms(model_dir, [obs.o_map for obs in observations], planner.k)
     return {"dt_step_torch_ms": round(float(np.median(ms)), 3), "torch_threads": 1}

@@ -126,3 +126,20 @@ def load_torch_model(model_dir: Path) -> tuple[MapEncoder, DecisionTransformer]:
     model = DecisionTransformer(dt_cfg, ae_cfg.latent_dim)
     model.load_state_dict(w["dt"])
     return enc.eval(), model.eval()
+
+
+def torch_step_ms(model_dir: Path, maps: list[np.ndarray], k: int) -> list[float]:
+    """Milliseconds per encoder + DT forward in torch on one thread, one per map (for `bench planner`)."""
+    import time
+
+    torch.set_num_threads(1)
+    enc, model = load_torch_model(model_dir)
+    ms = []
+    with torch.no_grad():
+        for o_map in maps:
+            t0 = time.perf_counter()
+            z = enc(torch.from_numpy(o_map.astype(np.float32)[None]))
+            model(torch.zeros(1, k, 1), z[:, None].expand(1, k, -1).contiguous(), torch.zeros(1, k, 12),
+                  torch.zeros(1, k, 9), torch.ones(1, k))
+            ms.append((time.perf_counter() - t0) * 1e3)
+    return ms
