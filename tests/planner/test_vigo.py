@@ -11,12 +11,13 @@ from planner.experts import bspline
 from planner.experts.ego import blocked_cost, guide_path
 from planner.experts.vigo import VigoConfig, VigoPlanner, guide_cost, semicircle_guides, shortcut, time_factor
 from planner.localgrid import LocalGrid
-from planner.observation import ObservationConfig, build_observation, window_origin
+from planner.observation import ObservationConfig
 from planner.protocol import Planner
 from planner.rollout import EpisodeConfig, fly
+from sim import scenes
 from sim.dynamics import DynamicsConfig
 from sim.oracle import OracleSensing
-from sim.world import World, WorldSpec, cylinder
+from sim.world import World, cylinder
 
 OBS_CFG = ObservationConfig()
 START = np.array([10.0, 10.0, -1.5])
@@ -24,14 +25,11 @@ PILLAR = cylinder((12.0, 10.0), 0.4, 5.0)
 
 
 def world_of(obstacles: list[dict], goal=(30.0, 10.0, -1.5)) -> World:
-    return World(WorldSpec("test", 0, {}, tuple(START), tuple(goal), ((0.0, 40.0), (0.0, 20.0)), tuple(obstacles)))
+    return scenes.scene(obstacles, START, goal)
 
 
 def observe(world: World, pos=START, vel=(0.0, 0.0, 0.0), acc=(0.0, 0.0, 0.0), stamp_s: float = 3.0):
-    origin = window_origin(np.asarray(pos), OBS_CFG.shape, OBS_CFG.res_m)
-    o_map = world.occupancy(origin, OBS_CFG.shape, OBS_CFG.res_m).astype(np.uint8)
-    return build_observation(stamp_s, o_map, origin, np.asarray(pos, float), np.asarray(vel, float),
-                             np.asarray(acc, float), world.goal, OBS_CFG)
+    return scenes.observe(world, pos, vel, acc, stamp_s, OBS_CFG)
 
 
 def test_is_a_planner_with_vigo_defaults():
