@@ -14,7 +14,7 @@ ae:
   latent_dim: 128
   patch: [2, 4, 4]
 ae_train:
-  steps: 3000
+  steps: 4000
   batch: 64
   lr: 0.001
   pos_weight: 4.0

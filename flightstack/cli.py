@@ -224,7 +224,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(json.dumps({"planner": ep["label"], "suite": args.suite, "seed": args.seed, "sensing": args.sensing,
                       **{k: ep[k] for k in keys}}, indent=2))
     print(f"plot: {out / 'plots' / f'{args.suite}-{args.seed}.png'}")
-    return 0 if ep["success"] else 1
+    return 0  # the job ran; how the flight ended is in its summary (a failed flight is a result, not an error)
 
 
 def cmd_results(args: argparse.Namespace) -> int:

@@ -26,7 +26,7 @@ from planner.train_data import Normalization, StepData, fit_normalization, load_
 
 @dataclass(frozen=True)
 class AETrainConfig:
-    steps: int = field(default=3000, metadata={"min": 1})
+    steps: int = field(default=4000, metadata={"min": 1})
     batch: int = field(default=64, metadata={"min": 1})
     lr: float = field(default=1e-3, metadata={"min": 0.0})
     pos_weight: float = field(default=4.0, metadata={"min": 0.0})
