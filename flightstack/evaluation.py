@@ -85,6 +85,8 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row = {"planner": job.planner, "label": job.label, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
            "reference": job.reference, "rtg": job.rtg, "rtg_switch": list(job.rtg_switch) if job.rtg_switch else None}
     row.update(metrics.episode_metrics(world, log.t, log.pos, log.outcome, log.plan_ms, log.wall_s))
+    start_gap = float(np.linalg.norm(world.goal - world.start))
+    row["progress"] = round(1.0 - float(np.linalg.norm(world.goal - np.asarray(log.pos[-1]))) / start_gap, 4)
     row["no_plan_steps"] = sum(1 for e in log.events if e["kind"] == "no_plan")
     row["no_plan_frac"] = round(row["no_plan_steps"] / max(row["n_plans"], 1), 4)
     name = episode_name(job.suite, job.seed, job.label)
@@ -217,6 +219,8 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
         ok = [r for r in rs if r["success"]]
         s: dict[str, Any] = {"episodes": len(rs), "successes": len(ok), "success_rate": round(len(ok) / len(rs), 4),
                              "collisions": sum(r["collided"] for r in rs),
+                             "progress_mean": round(float(np.mean([r["progress"] for r in rs])), 4),
+                             "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4)}
         for key in SUMMARY_KEYS:
             vals = [r[key] for r in ok if r.get(key) is not None]
