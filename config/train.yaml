@@ -5,6 +5,7 @@ n_step: 2                   # N-step RTG (the paper's N = 2); null = whole-episo
 val_fraction: 0.15          # fraction of worlds held out for validation
 outcomes: [goal]            # train on the expert flights that reached the goal
 reward_timing: next         # r_t counts the window a_t leads to (the MDP r(s_t, a_t)); "current": its own window
+context_actions: false      # action tokens carry zeros: with past actions shown the DT copied them (docs/decisions.md D15)
 rtg_scale: 100.0            # reward cells per RTG unit
 action_length_m: 1.6        # coefficient normalization length (0.8 m/s x 2 s)
 threads: 2

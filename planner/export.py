@@ -28,11 +28,14 @@ def _export(module: torch.nn.Module, args: tuple, path: Path, inputs: list[str],
                           verbose=False, external_data=False)
 
 
-def dt_example(data: StepData, latents: np.ndarray, norm: Normalization, end: int, k: int) -> tuple[np.ndarray, ...]:
-    """DT inputs (batch 1) of the window ending at step ``end`` of the dataset."""
+def dt_example(data: StepData, latents: np.ndarray, norm: Normalization, end: int, k: int,
+               context_actions: bool = True) -> tuple[np.ndarray, ...]:
+    """DT inputs (batch 1) of the window ending at step ``end`` of the dataset, as the runtime feeds them."""
     idx, mask = windows(data, np.array([end]), k)
     rtg = norm.rtg_in(data.rtg_raw[idx] / norm.rtg_scale)[..., None]
-    return (rtg, latents[idx], norm.target_in(data.target[idx]), norm.action_in(data.action[idx]), mask)
+    act = norm.action_in(data.action[idx])
+    return (rtg, latents[idx], norm.target_in(data.target[idx]), act if context_actions else np.zeros_like(act),
+            mask)
 
 
 def parity(enc: MapEncoder, model: DecisionTransformer, enc_path: Path, dt_path: Path,
@@ -78,11 +81,12 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
     enc_path, dt_path = out / "encoder.onnx", out / "dt.onnx"
     example_map = data.maps(np.array([tr[0]]))
     _export(enc, (torch.from_numpy(example_map),), enc_path, ["o_map"], ["latent"])
-    example = tuple(torch.from_numpy(a) for a in dt_example(data, latents, norm, int(tr[0]), k))
+    example = tuple(torch.from_numpy(a) for a in dt_example(data, latents, norm, int(tr[0]), k, cfg.context_actions))
     _export(model, example, dt_path, list(DT_INPUTS), ["action_pred"])
     rng = np.random.default_rng(cfg.seed)
     picks = rng.choice(data.n_steps, size=min(16, data.n_steps), replace=False)
-    samples = [(data.maps(np.array([i])), dt_example(data, latents, norm, int(i), k)) for i in picks]
+    samples = [(data.maps(np.array([i])), dt_example(data, latents, norm, int(i), k, cfg.context_actions))
+               for i in picks]
     checks = {"random": parity(enc, model, enc_path, dt_path,
                                random_samples(data.obs_shape, k, cfg.ae.latent_dim, 8, cfg.seed)),
               "dataset": parity(enc, model, enc_path, dt_path, samples)}
@@ -101,7 +105,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
         "rtg_scale": norm.rtg_scale, "rtg_norm": norm.rtg_norm,
         "rtg_units": f"N-step return in occupied cells within delta, divided by {norm.rtg_scale:g}",
         "n_step": cfg.n_step if cfg.n_step is not None else "episode", "horizon_s": norm.horizon_s,
-        "reward_timing": cfg.reward_timing,
+        "reward_timing": cfg.reward_timing, "context_actions": cfg.context_actions,
         "rtg_range": [round(float(rtg_user.min()), 4), round(float(rtg_user.max()), 4)],
         "rtg_default": round(float(np.median(rtg_user)), 4),
         "data_digest": data.digest, "parity": checks, "train_config": to_dict(cfg), "training": training,

@@ -72,6 +72,8 @@ class DTPlanner:
         self._enc = _session(self.card.path("encoder"), threads)
         self._dt = _session(self.card.path("dt"), threads)
         self._obs_shape = tuple(self.card["obs_shape"])
+        # Cards before the option existed fed past actions.
+        self._context_actions = bool(self.card.data.get("context_actions", True))
         self._warned_for: float | None = None
         self.last_reject: str | None = None
         """Why the last plan() returned None: 'non_finite' or 'unsafe'."""
@@ -122,8 +124,9 @@ class DTPlanner:
             self._ctx.pop()  # a bad output must not become context for the next step
             self.last_reject = "non_finite"
             return None
-        r, z, t, _ = self._ctx[-1]
-        self._ctx[-1] = (r, z, t, pred.astype(np.float32))
+        if self._context_actions:
+            r, z, t, _ = self._ctx[-1]
+            self._ctx[-1] = (r, z, t, pred.astype(np.float32))
         tail = self.norm.action_out(pred).reshape(3, 3)
         head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
         traj = Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), self.horizon_s, self.name)

@@ -53,6 +53,11 @@ class TrainConfig:
     val_fraction: float = field(default=0.15, metadata={"min": 0.0, "max": 0.9})
     outcomes: tuple[str, ...] = ("goal",)
     """Expert flights trained on, by outcome: collided or timed-out flights are not expert behaviour."""
+    context_actions: bool = False
+    """Whether the DT sees its past actions. Off, the action tokens keep their place in the sequence but carry
+    zeros: with them on, the first model predicted from its own action history (R² 0.85 → 0.10 with the actions
+    zeroed, 0.80 with another window's map) and ignored the map and the RTG — behaviour cloning's copycat
+    problem. The runtime reads this from the card."""
     reward_timing: str = field(default="next", metadata={"choices": ("next", "current")})
     """Step t's reward counts the window its action leads to (next, the MDP's r(s_t, a_t)) or its own window."""
     rtg_scale: float = field(default=100.0, metadata={"min": 1e-6})
@@ -139,12 +144,14 @@ def encode_all(enc: MapEncoder, data: StepData, batch: int = 256) -> np.ndarray:
 
 
 def _dt_batch(data: StepData, latents: np.ndarray, norm: Normalization, ends: np.ndarray,
-              k: int) -> tuple[torch.Tensor, ...]:
+              k: int, context_actions: bool = True) -> tuple[torch.Tensor, ...]:
+    """(rtg, latent, target, context actions, mask, target actions) for the windows ending at ``ends``."""
     idx, mask = windows(data, ends, k)
     rtg = norm.rtg_in(data.rtg_raw[idx] / norm.rtg_scale)[..., None]
     t = torch.from_numpy
-    return (t(rtg), t(latents[idx]), t(norm.target_in(data.target[idx])), t(norm.action_in(data.action[idx])),
-            t(mask))
+    act = norm.action_in(data.action[idx])
+    shown = act if context_actions else np.zeros_like(act)
+    return (t(rtg), t(latents[idx]), t(norm.target_in(data.target[idx])), t(shown), t(mask), t(act))
 
 
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
@@ -166,8 +173,9 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     model.train()
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 2, step])
-        rtg, lat, tgt, act, mask = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k)
-        pred = model(rtg, lat, tgt, act, mask)
+        rtg, lat, tgt, shown, mask, act = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k,
+                                                    cfg.context_actions)
+        pred = model(rtg, lat, tgt, shown, mask)
         loss = (((pred - act) ** 2).mean(-1) * mask).sum() / mask.sum()
         opt.zero_grad()
         loss.backward()
@@ -177,7 +185,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
             history.append({"step": step, "train": loss.item(), "lr": sched.get_last_lr()[0],
-                            **_dt_val(model, data, latents, norm, va, k)})
+                            **_dt_val(model, data, latents, norm, va, k, cfg.context_actions)})
             bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
             model.train()
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
@@ -191,13 +199,13 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
 
 @torch.no_grad()
 def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, norm: Normalization,
-            va: np.ndarray, k: int) -> dict:
+            va: np.ndarray, k: int, context_actions: bool) -> dict:
     if len(va) == 0:
         return {}
     model.eval()
     ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
-    rtg, lat, tgt, act, mask = _dt_batch(data, latents, norm, ends, k)
-    pred = model(rtg, lat, tgt, act, mask)
+    rtg, lat, tgt, shown, mask, act = _dt_batch(data, latents, norm, ends, k, context_actions)
+    pred = model(rtg, lat, tgt, shown, mask)
     return {"val": float((((pred - act) ** 2).mean(-1) * mask).sum() / mask.sum()),
             "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
 
