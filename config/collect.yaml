@@ -1,8 +1,12 @@
 # `flightstack collect`: which experts fly, how often the world changes, how actions are fitted.
-per_world: 100              # trajectories per world before a new world (the paper: 100)
+per_world: 10               # trajectories per world before a new world (the paper: 100; see docs/decisions.md D17)
 experts: [medial, ego, vigo]  # round robin; Safe EGO flies like EGO (docs/decisions.md D11), so it adds no diversity
 horizon_s: 2.0              # the action quintic's horizon (the seed authors' 2.0 s)
 fit_samples: 20             # samples of the executed reference the action is fitted to
 lateral_spread_m: 8.0       # start and goal within +-8 m of the world's centre line
 endpoint_clearance_m: 1.0
 flip_probability: 0.5       # half of the trajectories fly the world the other way
+styles: true                # each trajectory draws its expert's safety margin within the ranges below (D17)
+medial_inflation_m: [0.5, 1.6]   # the medial planner's safe-region inflation (default 0.8)
+ego_clearance_m: [0.3, 1.0]      # EGO's sf (default 0.5)
+vigo_d_thresh_m: [0.35, 1.0]     # ViGO's d_thresh (default 0.5)

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from flightstack.config import to_dict
 from flightstack.planners import PlannersConfig, make_planner, make_sensing
 from flightstack.settings import SimConfig
-from planner.collect import CollectConfig, TrajectoryJob, draw_endpoints, fit_actions, plan_jobs
+from planner.collect import CollectConfig, TrajectoryJob, draw_endpoints, draw_style, fit_actions, plan_jobs, styled
 from planner.dataset import TRAJ_DIR, TrajectoryRecord, build_manifest, encode, pack_maps, write_bytes_atomic
 from planner.observation import Observation
 from planner.reward import reward
@@ -55,15 +55,16 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
             plans.append(traj)
 
     sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
-    log = fly(world, make_planner(job.expert, pcfg), sensing, sim.observation, sim.episode, sim.dynamics,
-              seed=job.index, on_step=record)
+    style = draw_style(job, cfg)
+    log = fly(world, make_planner(job.expert, styled(pcfg, job.expert, style)), sensing, sim.observation,
+              sim.episode, sim.dynamics, seed=job.index, on_step=record)
     maps = np.stack([o.o_map for o in steps])
     done = np.zeros(len(steps), bool)
     done[-1] = True
     meta = {"index": job.index, "suite": job.suite, "world_seed": job.world_seed, "expert": job.expert,
             "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
             "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
-            "horizon_s": cfg.horizon_s}
+            "horizon_s": cfg.horizon_s, "style": style}
     rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]),
                            fit_actions(steps, plans, cfg), np.array([reward(m) for m in maps]), done,
                            np.array([o.stamp_s for o in steps]), np.stack([o.pos_ned_m for o in steps]))

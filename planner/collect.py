@@ -13,6 +13,7 @@ same terms the DT's own output will be flown.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,7 +26,7 @@ from planner.trajectory import Trajectory
 
 @dataclass(frozen=True)
 class CollectConfig:
-    per_world: int = field(default=100, metadata={"min": 1})
+    per_world: int = field(default=10, metadata={"min": 1})
     """Trajectories flown in one world before the next world (the paper: 100)."""
     experts: tuple[str, ...] = ("medial", "ego", "vigo")
     horizon_s: float = field(default=2.0, metadata={"min": 0.5, "max": 10.0})
@@ -36,6 +37,12 @@ class CollectConfig:
     endpoint_clearance_m: float = field(default=1.0, metadata={"min": 0.3})
     flip_probability: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Chance that a trajectory flies the world in the other direction (goal side to start side)."""
+    styles: bool = True
+    """Draw each trajectory's safety style: the expert's margin parameter, uniformly within the ranges below,
+    so that the same situations appear flown wide and close (what the RTG can then select)."""
+    medial_inflation_m: tuple[float, float] = field(default=(0.5, 1.6), metadata={"min": 0.1})
+    ego_clearance_m: tuple[float, float] = field(default=(0.3, 1.0), metadata={"min": 0.05})
+    vigo_d_thresh_m: tuple[float, float] = field(default=(0.35, 1.0), metadata={"min": 0.05})
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,32 @@ def plan_jobs(n: int, suites: list[str], seed: int, sensing: str, cfg: CollectCo
         w = j // cfg.per_world
         jobs.append(TrajectoryJob(j, suites[w % len(suites)], seed + w, cfg.experts[j % len(cfg.experts)], sensing))
     return jobs
+
+
+STYLE_FIELDS = {"medial": ("medial", "inflation_m", "medial_inflation_m"),
+                "ego": ("ego", "clearance_m", "ego_clearance_m"),
+                "safe-ego": ("safe_ego", "clearance_m", "ego_clearance_m"),
+                "vigo": ("vigo", "d_thresh_m", "vigo_d_thresh_m")}
+"""expert → (its section in the planners config, the margin field, the range field of CollectConfig)."""
+
+
+def draw_style(job: TrajectoryJob, cfg: CollectConfig) -> dict[str, float]:
+    """The trajectory's style: ``{"style": s in [0, 1], <margin field>: value}``; empty when styles are off."""
+    if not cfg.styles or job.expert not in STYLE_FIELDS:
+        return {}
+    _, name, range_field = STYLE_FIELDS[job.expert]
+    lo, hi = getattr(cfg, range_field)
+    s = float(np.random.default_rng([job.world_seed, job.index, 13]).random())
+    return {"style": round(s, 4), name: round(lo + s * (hi - lo), 4)}
+
+
+def styled(planners_cfg: Any, expert: str, style: dict[str, float]) -> Any:
+    """The planners config with the expert's margin set to the style's value."""
+    if not style:
+        return planners_cfg
+    section, name, _ = STYLE_FIELDS[expert]
+    sub = dataclasses.replace(getattr(planners_cfg, section), **{name: style[name]})
+    return dataclasses.replace(planners_cfg, **{section: sub})
 
 
 def draw_endpoints(world: Any, job: TrajectoryJob, cfg: CollectConfig, layout: Any) -> tuple[np.ndarray, np.ndarray]:
