@@ -21,7 +21,18 @@ from tqdm import tqdm
 
 from planner.dataset import load_manifest
 from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
-from planner.train_data import Normalization, StepData, fit_normalization, load_steps, split_by_world, windows
+from planner.train_data import (
+    Normalization,
+    StepData,
+    fit_normalization,
+    load_steps,
+    map_indices,
+    split_by_world,
+    symmetries,
+    transform_actions,
+    transform_xy,
+    windows,
+)
 
 
 @dataclass(frozen=True)
@@ -53,6 +64,8 @@ class TrainConfig:
     val_fraction: float = field(default=0.15, metadata={"min": 0.0, "max": 0.9})
     outcomes: tuple[str, ...] = ("goal",)
     """Expert flights trained on, by outcome: collided or timed-out flights are not expert behaviour."""
+    augment: bool = True
+    """Train on all 8 rotations and reflections of each step (planner/train_data.symmetries)."""
     context_actions: bool = False
     """Whether the DT sees its past actions. Off, the action tokens keep their place in the sequence but carry
     zeros: with them on, the first model predicted from its own action history (R² 0.85 → 0.10 with the actions
@@ -83,7 +96,7 @@ def _load(path: Path) -> dict[str, Any] | None:
 
 
 def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: TrainConfig, ckpt: Path,
-                      progress: bool) -> tuple[MapEncoder, list[dict]]:
+                      progress: bool, gather: tuple[np.ndarray, np.ndarray]) -> tuple[MapEncoder, list[dict]]:
     """Phase 1. Returns the trained (then frozen) encoder and the loss history."""
     torch.manual_seed(cfg.seed)
     enc = MapEncoder(cfg.ae, data.obs_shape)
@@ -100,7 +113,9 @@ def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: Train
     bar = tqdm(total=tc.steps, initial=step, desc="phase 1: autoencoder", disable=not progress, file=sys.stderr)
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 1, step])
-        x = torch.from_numpy(data.maps(rng.choice(tr, tc.batch)))
+        maps = data.maps(rng.choice(tr, tc.batch))
+        v = rng.integers(0, len(gather[0]), tc.batch)
+        x = torch.from_numpy(maps[np.arange(tc.batch)[:, None, None], gather[0][v], gather[1][v]])
         loss = F.binary_cross_entropy_with_logits(dec(enc(x)), x, pos_weight=pos_weight)
         opt.zero_grad()
         loss.backward()
@@ -135,27 +150,39 @@ def _ae_val(enc: MapEncoder, dec: MapDecoder, data: StepData, va: np.ndarray, pw
 
 
 @torch.no_grad()
-def encode_all(enc: MapEncoder, data: StepData, batch: int = 256) -> np.ndarray:
-    out = np.empty((data.n_steps, enc.fc.out_features), np.float32)
+def encode_all(enc: MapEncoder, data: StepData, gather: tuple[np.ndarray, np.ndarray] | None = None,
+               batch: int = 256) -> np.ndarray:
+    """Latents (S, L) of every step's map, or (n_sym, S, L) of every symmetric copy when ``gather`` is given."""
+    if gather is None:
+        gather = tuple(g[:1] for g in map_indices(symmetries()[:1], data.obs_shape))
+    out = np.empty((len(gather[0]), data.n_steps, enc.fc.out_features), np.float32)
     for a in range(0, data.n_steps, batch):
         idx = np.arange(a, min(a + batch, data.n_steps))
-        out[idx] = enc(torch.from_numpy(data.maps(idx))).numpy()
+        maps = data.maps(idx)
+        for v in range(len(gather[0])):
+            out[v, idx] = enc(torch.from_numpy(np.ascontiguousarray(maps[:, gather[0][v], gather[1][v]]))).numpy()
     return out
 
 
-def _dt_batch(data: StepData, latents: np.ndarray, norm: Normalization, ends: np.ndarray,
-              k: int, context_actions: bool = True) -> tuple[torch.Tensor, ...]:
-    """(rtg, latent, target, context actions, mask, target actions) for the windows ending at ``ends``."""
+def _dt_batch(data: StepData, latents: np.ndarray, norm: Normalization, ends: np.ndarray, k: int,
+              context_actions: bool = True, variant: np.ndarray | None = None,
+              mats: np.ndarray | None = None) -> tuple[torch.Tensor, ...]:
+    """(rtg, latent, target, context actions, mask, target actions) for the windows ending at ``ends``; window b
+    seen under symmetry ``mats[variant[b]]`` (``latents`` (n_sym, S, L) holds every copy's latents)."""
     idx, mask = windows(data, ends, k)
+    variant = np.zeros(len(ends), int) if variant is None else variant
+    mats = symmetries()[:1] if mats is None else mats
+    m = np.repeat(mats[variant][:, None], k, axis=1)  # (B, K, 2, 2)
     rtg = norm.rtg_in(data.rtg_raw[idx] / norm.rtg_scale)[..., None]
     t = torch.from_numpy
-    act = norm.action_in(data.action[idx])
+    act = norm.action_in(transform_actions(data.action[idx], m))
+    target = norm.target_in(transform_xy(data.target[idx], m))
     shown = act if context_actions else np.zeros_like(act)
-    return (t(rtg), t(latents[idx]), t(norm.target_in(data.target[idx])), t(shown), t(mask), t(act))
+    return (t(rtg), t(latents[variant[:, None], idx]), t(target), t(shown), t(mask), t(act))
 
 
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
-             cfg: TrainConfig, ckpt: Path, progress: bool) -> tuple[DecisionTransformer, list[dict]]:
+             cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray) -> tuple[DecisionTransformer, list[dict]]:
     """Phase 2: action MSE over the real (unpadded) steps of each window."""
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
@@ -174,7 +201,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 2, step])
         rtg, lat, tgt, shown, mask, act = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k,
-                                                    cfg.context_actions)
+                                                    cfg.context_actions, rng.integers(0, len(mats), tc.batch), mats)
         pred = model(rtg, lat, tgt, shown, mask)
         loss = (((pred - act) ** 2).mean(-1) * mask).sum() / mask.sum()
         opt.zero_grad()
@@ -245,11 +272,13 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")
-    enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress)
+    mats = symmetries() if cfg.augment else symmetries()[:1]
+    gather = map_indices(mats, data.obs_shape)
+    enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, gather)
     t1 = time.perf_counter()
-    latents = encode_all(enc, data)
-    norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m)
-    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress)
+    latents = encode_all(enc, data, gather)
+    norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
+    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats)
     t2 = time.perf_counter()
     plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")
     plot_losses(dt_hist, "phase 2: decision transformer (action MSE)", out / "loss_dt.png")
@@ -259,7 +288,7 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
                "worlds": len(set(data.world_key)), "ae_wall_s": round(t1 - t0, 1), "dt_wall_s": round(t2 - t1, 1),
                "ae_final": ae_hist[-1] if ae_hist else None, "dt_final": dt_hist[-1] if dt_hist else None,
                "rtg_percentiles": {p: round(float(np.percentile(rtg_user, p)), 3) for p in (1, 5, 25, 50, 75, 95, 99)}}
-    card = export_model(enc, model, norm, data, tr, latents, cfg, out, summary)
+    card = export_model(enc, model, norm, data, tr, latents[0], cfg, out, summary)
     summary["train_wall_s"] = round(time.perf_counter() - t0, 1)
     (out / "train_log.json").write_text(json.dumps({"summary": summary, "ae": ae_hist, "dt": dt_hist}, indent=1))
     return {**summary, "card": card}

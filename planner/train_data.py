@@ -149,11 +149,18 @@ class Normalization:
                    float(d["rtg_scale"]), float(d["rtg_norm"]))
 
 
-def fit_normalization(data: StepData, idx: np.ndarray, rtg_scale: float, action_length_m: float) -> Normalization:
-    target = data.target[idx]
+def fit_normalization(data: StepData, idx: np.ndarray, rtg_scale: float, action_length_m: float,
+                      mats: np.ndarray | None = None) -> Normalization:
+    """Statistics of the training steps — under every symmetry in ``mats`` when augmenting, so that x and y share
+    one scale and the normalization itself stays symmetric."""
+    sub = idx[np.linspace(0, len(idx) - 1, min(len(idx), 40_000)).astype(int)]
+    if mats is None:
+        mats = symmetries()[:1]
+    target = np.concatenate([transform_xy(data.target[sub], np.repeat(m[None], len(sub), 0)) for m in mats])
+    actions = np.concatenate([transform_actions(data.action[sub], np.repeat(m[None], len(sub), 0)) for m in mats])
     std = np.maximum(target.std(axis=0), 1e-3)
     scale = np.tile(quintic.tail_scale(data.horizon_s, action_length_m), 3)
-    a = np.abs(data.action[idx] * scale)
+    a = np.abs(actions * scale)
     # 99.5th percentile maps to 0.8: tanh can still reach the rare larger actions, which are clipped at 0.999.
     action_scale = np.maximum(np.percentile(a, 99.5, axis=0) / 0.8, 1e-3)
     rtg_user = data.rtg_raw[idx] / rtg_scale
@@ -169,3 +176,50 @@ def windows(data: StepData, ends: np.ndarray, k: int) -> tuple[np.ndarray, np.nd
     start = data.traj_start[ends][:, None]
     mask = (idx >= start).astype(np.float32)
     return np.maximum(idx, start), mask
+
+
+# -- symmetry augmentation ---------------------------------------------------------------------------------------
+def symmetries() -> np.ndarray:
+    """The 8 rotations and reflections of the horizontal plane as 2 × 2 matrices (identity first). The dynamics,
+    the window (square, the vehicle at its centre cell) and the reward are all invariant under them, so each
+    recorded step stands for 8 consistent examples."""
+    mats = []
+    for swap in (False, True):
+        for sx in (1, -1):
+            for sy in (1, -1):
+                m = np.array([[0, 1], [1, 0]]) if swap else np.eye(2, dtype=int)
+                mats.append(np.diag([sx, sy]) @ m)
+    return np.array(mats)
+
+
+def map_indices(mats: np.ndarray, shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Gather indices (n, X, Y) so that ``o_map[ix, iy]`` is the window transformed by each matrix, about the
+    vehicle's cell shape // 2 (cells pushed past an edge wrap around: they are 5 m out, far beyond δ)."""
+    nx, ny = shape[:2]
+    cx, cy = nx // 2, ny // 2
+    gi, gj = np.meshgrid(np.arange(nx) - cx, np.arange(ny) - cy, indexing="ij")
+    out = np.stack([gi, gj], axis=-1)  # (X, Y, 2): offsets of the output cells
+    ix, iy = [], []
+    for m in mats:
+        src = out @ np.linalg.inv(m).T  # the source offset of each output cell (m is orthogonal: inv = T)
+        ix.append((np.rint(src[..., 0]).astype(int) + cx) % nx)
+        iy.append((np.rint(src[..., 1]).astype(int) + cy) % ny)
+    return np.stack(ix), np.stack(iy)
+
+
+def transform_xy(v: np.ndarray, mats: np.ndarray) -> np.ndarray:
+    """Apply one matrix per row to every (x, y) pair of ``v`` (…, 3k): the target vector's four 3-vectors, or
+    the action's rows a_k = (x, y, z) after regrouping (see :func:`transform_actions`)."""
+    out = np.array(v, dtype=np.float32, copy=True)
+    for k in range(0, v.shape[-1], 3):
+        xy = v[..., k:k + 2]
+        out[..., k:k + 2] = np.einsum("...ij,...j->...i", mats, xy)
+    return out
+
+
+def transform_actions(action: np.ndarray, mats: np.ndarray) -> np.ndarray:
+    """Actions (…, 9) laid out a3..a5 for x, then y, then z: rotate each coefficient's (x, y) pair."""
+    a = np.asarray(action, dtype=np.float32)
+    per_coeff = a.reshape(*a.shape[:-1], 3, 3).swapaxes(-1, -2).reshape(*a.shape[:-1], 9)  # (a3 xyz, a4 xyz, a5 xyz)
+    moved = transform_xy(per_coeff, mats)
+    return moved.reshape(*a.shape[:-1], 3, 3).swapaxes(-1, -2).reshape(*a.shape[:-1], 9)

@@ -54,3 +54,40 @@ def test_normalization_puts_actions_inside_tanh_and_roundtrips():
     assert np.abs(a).max() < 1.0 and np.percentile(np.abs(a), 99) <= 0.85
     inside = np.abs(a) < 0.99
     np.testing.assert_allclose(norm.action_out(a)[inside], data.action[inside], rtol=1e-5, atol=1e-7)
+
+
+def test_each_symmetry_maps_the_window_of_a_world_to_the_window_of_the_transformed_world():
+    from planner.train_data import map_indices, symmetries
+    from sim import scenes
+    from sim.world import box, cylinder
+
+    mats = symmetries()
+    assert len({m.tobytes() for m in mats}) == 8
+    ix, iy = map_indices(mats, (100, 100, 10))
+    c, pa, pb, hb = np.array([10.05, 10.05]), np.array([1.53, 0.47]), np.array([-2.02, 1.23]), np.array([0.61, 0.23])
+    world = scenes.scene([cylinder(tuple(c + pa), 0.31, 5.0), box(tuple(c + pb), tuple(hb), 0.0, 5.0)])
+    o_map = scenes.observe(world, (10.05, 10.05, -1.5)).o_map
+    for k, m in enumerate(mats):
+        moved = scenes.scene([cylinder(tuple(c + m @ pa), 0.31, 5.0), box(tuple(c + m @ pb), tuple(np.abs(m @ hb)),
+                                                                            0.0, 5.0)])
+        np.testing.assert_array_equal(o_map[ix[k], iy[k]], scenes.observe(moved, (10.05, 10.05, -1.5)).o_map)
+
+
+def test_actions_and_targets_turn_with_the_trajectory_they_describe():
+    from planner import quintic
+    from planner.train_data import symmetries, transform_actions, transform_xy
+
+    rng = np.random.default_rng(1)
+    tail = rng.normal(size=(3, 3))
+    head = rng.normal(size=(3, 3))
+    tau = np.linspace(0, 2, 9)
+    for m in symmetries():
+        m3 = np.eye(3)
+        m3[:2, :2] = m
+        moved_tail = transform_actions(tail.reshape(1, 9), m[None]).reshape(3, 3)
+        path = quintic.evaluate(quintic.from_head_tail(m3 @ head, moved_tail), tau)
+        np.testing.assert_allclose(path, quintic.evaluate(quintic.from_head_tail(head, tail), tau) @ m3.T,
+                                   atol=1e-5)
+        target = rng.normal(size=12)
+        moved = transform_xy(target[None], m[None])[0].reshape(4, 3)
+        np.testing.assert_allclose(moved, target.reshape(4, 3) @ m3.T, atol=1e-6)
