@@ -7,6 +7,6 @@ lateral_spread_m: 8.0       # start and goal within +-8 m of the world's centre 
 endpoint_clearance_m: 1.0
 flip_probability: 0.5       # half of the trajectories fly the world the other way
 styles: true                # each trajectory draws its expert's safety margin within the ranges below (D17)
-medial_inflation_m: [0.5, 1.6]   # the medial planner's safe-region inflation (default 0.8)
+medial_inflation_m: [0.5, 1.2]   # the medial planner's safe-region inflation (default 0.8); above ~1.3 m it stalls in dense worlds
 ego_clearance_m: [0.3, 1.0]      # EGO's sf (default 0.5)
 vigo_d_thresh_m: [0.35, 1.0]     # ViGO's d_thresh (default 0.5)

@@ -40,7 +40,7 @@ class CollectConfig:
     styles: bool = True
     """Draw each trajectory's safety style: the expert's margin parameter, uniformly within the ranges below,
     so that the same situations appear flown wide and close (what the RTG can then select)."""
-    medial_inflation_m: tuple[float, float] = field(default=(0.5, 1.6), metadata={"min": 0.1})
+    medial_inflation_m: tuple[float, float] = field(default=(0.5, 1.2), metadata={"min": 0.1})
     ego_clearance_m: tuple[float, float] = field(default=(0.3, 1.0), metadata={"min": 0.05})
     vigo_d_thresh_m: tuple[float, float] = field(default=(0.35, 1.0), metadata={"min": 0.05})
 
