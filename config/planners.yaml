@@ -31,5 +31,5 @@ vigo:                       # ViGO-style: guide points on a shortcut path, two-s
 
 dt:                         # the DT planner's runtime (the model itself is described by its card)
   threads: 1                # onnxruntime intra-op threads
-  check_s: 1.0              # each plan's first second is checked against the local map...
+  check_s: 1.5              # each plan's first 1.5 s is checked against the local map...
   min_clearance_m: 0.3      # ...and not returned if it comes closer than this (the fallback flies); 0 = off

@@ -49,8 +49,9 @@ def normalization_from_card(card: ModelCard) -> Normalization:
 @dataclass(frozen=True)
 class DTRuntimeConfig:
     threads: int = field(default=1, metadata={"min": 1})
-    check_s: float = field(default=1.0, metadata={"min": 0.0, "max": 10.0})
-    """How much of each plan is checked against the local map before it is returned."""
+    check_s: float = field(default=1.5, metadata={"min": 0.0, "max": 10.0})
+    """How much of each plan is checked against the local map before it is returned: 1.5 s covers what the
+    fallback may still fly of it after a withheld replan (it keeps a plan while 1 s of it is left)."""
     min_clearance_m: float = field(default=0.3, metadata={"min": 0.0})
     """A plan that comes closer than this to a known obstacle within ``check_s`` is not returned (the fallback
     flies instead), unless the vehicle is already closer and the plan does not close in; 0 turns it off. The
