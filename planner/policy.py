@@ -143,6 +143,8 @@ class DTPlanner:
     def _clear(self, traj: Trajectory, obs: Observation) -> bool:
         t = obs.stamp_s + np.linspace(0.0, min(self.cfg.check_s, traj.duration_s), 11)
         d = LocalGrid.from_observation(obs).distance(traj.sample(t)[:, :2])
+        if d[0] <= 0.0:  # the map puts the vehicle inside an obstacle: no plan from here is known to be safe
+            return False
         return bool(d.min() >= min(self.cfg.min_clearance_m, d[0] - 0.02))
 
     def _predict(self) -> np.ndarray | None:

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flightstack.planners import EXPERT_NAMES, PlannersConfig, make_planner
+from flightstack.planners import DEFAULT_MODEL, EXPERT_NAMES, PLANNER_NAMES, PlannersConfig, make_planner
 from planner.observation import ObservationConfig, build_observation, window_origin
 from planner.protocol import Planner
 from planner.trajectory import Trajectory
@@ -24,7 +24,11 @@ def _obs(obstacles=(), vel=(0.6, 0.0, 0.0), acc=(0.1, 0.05, 0.0), stamp=3.0, fil
     return build_observation(stamp, o_map, origin, POS, np.array(vel), np.array(acc), GOAL, CFG)
 
 
-@pytest.fixture(params=EXPERT_NAMES)
+# The DT is the shipped model: every planner the stack can fly answers to the same contract.
+CONTRACTED = PLANNER_NAMES if (DEFAULT_MODEL / "card.json").exists() else EXPERT_NAMES
+
+
+@pytest.fixture(params=CONTRACTED)
 def planner(request) -> Planner:
     p = make_planner(request.param, PlannersConfig())
     p.reset(GOAL)
@@ -33,7 +37,7 @@ def planner(request) -> Planner:
 
 def test_is_a_planner_with_its_name(planner):
     assert isinstance(planner, Planner)
-    assert planner.name in EXPERT_NAMES
+    assert planner.name in PLANNER_NAMES
 
 
 def test_plan_starts_at_the_reference_state_and_covers_the_replan_period(planner):
