@@ -75,7 +75,8 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
 def _settings(suites: list[str], seed: int, sensing: str, cfg: CollectConfig, sim: SimConfig,
               pcfg: PlannersConfig) -> dict[str, Any]:
     return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": to_dict(sim),
-            "planners": to_dict(pcfg)}
+            # Only the experts fly here: the DT runtime section does not change what is recorded.
+            "planners": {k: v for k, v in to_dict(pcfg).items() if k != "dt"}}
 
 
 def prepare(out: Path, settings: dict[str, Any]) -> None:
