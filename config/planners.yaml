@@ -31,5 +31,7 @@ vigo:                       # ViGO-style: guide points on a shortcut path, two-s
 
 dt:                         # the DT planner's runtime (the model itself is described by its card)
   threads: 1                # onnxruntime intra-op threads
-  check_s: 1.5              # each plan's first 1.5 s is checked against the local map...
+  check_s: 1.5              # each plan's first 1.5 s, and the fallback's stop after it, are checked against
+  stop_decel_m_s2: 1.5      # the local map (the stop decelerates like the fallback's brake)...
+  max_speed_m_s: 1.2        # a plan faster than this is not returned (the experts fly 0.8 m/s)
   min_clearance_m: 0.3      # ...and not returned if it comes closer than this (the fallback flies); 0 = off

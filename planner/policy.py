@@ -19,6 +19,7 @@ import numpy as np
 
 from planner import quintic
 from planner.card import ModelCard, load_card
+from planner.fallback import FallbackConfig, brake
 from planner.localgrid import LocalGrid
 from planner.observation import Observation
 from planner.train_data import Normalization
@@ -50,12 +51,24 @@ def normalization_from_card(card: ModelCard) -> Normalization:
 class DTRuntimeConfig:
     threads: int = field(default=1, metadata={"min": 1})
     check_s: float = field(default=1.5, metadata={"min": 0.0, "max": 10.0})
-    """How much of each plan is checked against the local map before it is returned: 1.5 s covers what the
-    fallback may still fly of it after a withheld replan (it keeps a plan while 1 s of it is left)."""
+    """How much of each plan is checked against the local map before it is returned, followed by the stop the
+    fallback would fly from there: after withheld replans the fallback keeps a plan while 1 s of it is left
+    (1.5 s of a 2 s plan at 2 Hz), then brakes. Checking the plan alone let a plan that was clear for 1.5 s
+    end in a collision during that stop (measured on a dev world)."""
+    stop_decel_m_s2: float = field(default=1.5, metadata={"min": 0.1})
+    """Mean deceleration of that stop: the fallback's (``planner.fallback.FallbackConfig.decel_m_s2``)."""
     min_clearance_m: float = field(default=0.3, metadata={"min": 0.0})
     """A plan that comes closer than this to a known obstacle within ``check_s`` is not returned (the fallback
-    flies instead), unless the vehicle is already closer and the plan does not close in; 0 turns it off. The
-    B-spline experts apply the same rule to their own plans."""
+    flies instead); 0 turns the check off. When the reference is already closer (a late-seen obstacle, a
+    re-anchor), a plan is returned only if it gets out: never more than ``dip_m`` closer than where it starts,
+    and no closer at all from ``recover_s`` on. A looser rule (never ``dip_m`` closer) let a model that kept
+    pressing towards a pillar ratchet in by ``dip_m`` per replan until it collided (measured on dev worlds)."""
+    max_speed_m_s: float = field(default=1.2, metadata={"min": 0.1})
+    """A plan faster than this within ``check_s`` is not returned: the experts fly 0.8 m/s, and a model driven
+    outside its data ran away at 2–3 m/s (measured on dev worlds)."""
+    dip_m: float = field(default=0.02, metadata={"min": 0.0, "max": 0.2})
+    recover_s: float = field(default=0.5, metadata={"min": 0.0})
+    """The next replan (2 Hz): where each accepted plan hands over, the clearance may not have shrunk."""
 
 
 class DTPlanner:
@@ -77,7 +90,7 @@ class DTPlanner:
         self._context_actions = bool(self.card.data.get("context_actions", True))
         self._warned_for: float | None = None
         self.last_reject: str | None = None
-        """Why the last plan() returned None: 'non_finite' or 'unsafe'."""
+        """Why the last plan() returned None: 'non_finite', 'too_fast' or 'unsafe'."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
         self.reset(np.zeros(3))
 
@@ -134,6 +147,10 @@ class DTPlanner:
         if not traj.is_finite():
             self.last_reject = "non_finite"
             return None
+        span = obs.stamp_s + np.linspace(0.0, min(self.cfg.check_s, traj.duration_s), 16)
+        if np.linalg.norm(traj.sample(span, 1), axis=1).max() > self.cfg.max_speed_m_s:
+            self.last_reject = "too_fast"
+            return None
         if self.cfg.min_clearance_m > 0 and not self._clear(traj, obs):
             self.last_reject = "unsafe"
             return None
@@ -141,11 +158,21 @@ class DTPlanner:
         return traj
 
     def _clear(self, traj: Trajectory, obs: Observation) -> bool:
-        t = obs.stamp_s + np.linspace(0.0, min(self.cfg.check_s, traj.duration_s), 11)
-        d = LocalGrid.from_observation(obs).distance(traj.sample(t)[:, :2])
+        """Whether the plan's first ``check_s`` and the stop after them keep clear on the local map."""
+        span = min(self.cfg.check_s, traj.duration_s)
+        dt = np.linspace(0.0, span, 16)
+        stop = brake(obs.stamp_s + span, *traj.state(obs.stamp_s + span),
+                     FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2))
+        dt_stop = np.linspace(0.0, stop.duration_s, 9)[1:]
+        pts = np.vstack([traj.sample(obs.stamp_s + dt), stop.sample(stop.stamp_s + dt_stop)])
+        dt = np.concatenate([dt, span + dt_stop])
+        d = LocalGrid.from_observation(obs).distance(pts[:, :2])
         if d[0] <= 0.0:  # the map puts the vehicle inside an obstacle: no plan from here is known to be safe
             return False
-        return bool(d.min() >= min(self.cfg.min_clearance_m, d[0] - 0.02))
+        if d.min() >= self.cfg.min_clearance_m:
+            return True
+        late = dt >= self.cfg.recover_s - 1e-9
+        return bool(d.min() >= d[0] - self.cfg.dip_m and np.all(d[late] >= d[0] - 1e-6))
 
     def _predict(self) -> np.ndarray | None:
         k, n = self.k, len(self._ctx)

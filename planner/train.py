@@ -42,6 +42,10 @@ class AETrainConfig:
     lr: float = field(default=1e-3, metadata={"min": 0.0})
     pos_weight: float = field(default=4.0, metadata={"min": 0.0})
     """BCE weight of occupied cells (they are a few percent of the window)."""
+    near_gain: float = field(default=4.0, metadata={"min": 0.0})
+    near_radius_m: float = field(default=2.0, metadata={"min": 0.01})
+    """Every cell's BCE weight is 1 + near_gain · exp(−r² / 2 near_radius²), r its horizontal distance from the
+    vehicle: the next 2 s of flight reach ~1.6 m, so the latent should get the near field right first."""
     val_every: int = field(default=250, metadata={"min": 1})
 
 
@@ -95,8 +99,18 @@ def _load(path: Path) -> dict[str, Any] | None:
     return torch.load(path, weights_only=False) if path.exists() else None
 
 
+def near_weights(obs_shape: tuple[int, int, int], res_m: float, gain: float, radius_m: float) -> np.ndarray:
+    """(X, Y, 1) BCE weights, 1 far away and 1 + gain at the vehicle (the window centre)."""
+    x, y, _ = obs_shape
+    cx = (np.arange(x) + 0.5 - x / 2) * res_m
+    cy = (np.arange(y) + 0.5 - y / 2) * res_m
+    r2 = cx[:, None] ** 2 + cy[None, :] ** 2
+    return (1.0 + gain * np.exp(-r2 / (2 * radius_m**2)))[..., None].astype(np.float32)
+
+
 def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: TrainConfig, ckpt: Path,
-                      progress: bool, gather: tuple[np.ndarray, np.ndarray]) -> tuple[MapEncoder, list[dict]]:
+                      progress: bool, gather: tuple[np.ndarray, np.ndarray],
+                      res_m: float = 0.1) -> tuple[MapEncoder, list[dict]]:
     """Phase 1. Returns the trained (then frozen) encoder and the loss history."""
     torch.manual_seed(cfg.seed)
     enc = MapEncoder(cfg.ae, data.obs_shape)
@@ -110,19 +124,21 @@ def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: Train
         step, history = state["step"], state["history"]
     tc = cfg.ae_train
     pos_weight = torch.tensor(tc.pos_weight)
+    weight = torch.from_numpy(near_weights(data.obs_shape, res_m, tc.near_gain, tc.near_radius_m))
+    near = torch.from_numpy(near_weights(data.obs_shape, res_m, 1.0, tc.near_radius_m) > 1.0 + np.exp(-0.5))
     bar = tqdm(total=tc.steps, initial=step, desc="phase 1: autoencoder", disable=not progress, file=sys.stderr)
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 1, step])
         maps = data.maps(rng.choice(tr, tc.batch))
         v = rng.integers(0, len(gather[0]), tc.batch)
         x = torch.from_numpy(maps[np.arange(tc.batch)[:, None, None], gather[0][v], gather[1][v]])
-        loss = F.binary_cross_entropy_with_logits(dec(enc(x)), x, pos_weight=pos_weight)
+        loss = F.binary_cross_entropy_with_logits(dec(enc(x)), x, weight=weight, pos_weight=pos_weight)
         opt.zero_grad()
         loss.backward()
         opt.step()
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
-            history.append({"step": step, "train": loss.item(), **_ae_val(enc, dec, data, va, pos_weight)})
+            history.append({"step": step, "train": loss.item(), **_ae_val(enc, dec, data, va, pos_weight, weight, near)})
             bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
             _save(ckpt, {"enc": enc.state_dict(), "dec": dec.state_dict(), "opt": opt.state_dict(), "step": step,
@@ -136,17 +152,22 @@ def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: Train
 
 
 @torch.no_grad()
-def _ae_val(enc: MapEncoder, dec: MapDecoder, data: StepData, va: np.ndarray, pw: torch.Tensor) -> dict:
+def _ae_val(enc: MapEncoder, dec: MapDecoder, data: StepData, va: np.ndarray, pw: torch.Tensor,
+            weight: torch.Tensor, near: torch.Tensor) -> dict:
+    """Validation loss, and recall / precision of occupied cells over the window and within the near field
+    (r ≤ near_radius_m)."""
     if len(va) == 0:
         return {}
     idx = va[np.linspace(0, len(va) - 1, min(256, len(va))).astype(int)]
     x = torch.from_numpy(data.maps(idx))
     logits = dec(enc(x))
-    occ = x > 0.5
-    recall = float(((logits > 0) & occ).sum() / occ.sum().clamp(min=1))
-    precision = float(((logits > 0) & occ).sum() / (logits > 0).sum().clamp(min=1))
-    return {"val": float(F.binary_cross_entropy_with_logits(logits, x, pos_weight=pw)), "val_recall": recall,
-            "val_precision": precision}
+    occ, hit = x > 0.5, logits > 0
+    out = {"val": float(F.binary_cross_entropy_with_logits(logits, x, weight=weight, pos_weight=pw))}
+    for name, region in (("", torch.ones_like(near)), ("_near", near)):
+        o, h = occ & region, hit & region
+        out[f"val_recall{name}"] = float((h & o).sum() / o.sum().clamp(min=1))
+        out[f"val_precision{name}"] = float((h & o).sum() / h.sum().clamp(min=1))
+    return out
 
 
 @torch.no_grad()
@@ -274,7 +295,8 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
         raise ValueError(f"{data_dir}: no training steps left after the validation split")
     mats = symmetries() if cfg.augment else symmetries()[:1]
     gather = map_indices(mats, data.obs_shape)
-    enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, gather)
+    res_m = float(load_manifest(data_dir)["settings"]["sim"]["observation"]["res_m"])
+    enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, gather, res_m)
     t1 = time.perf_counter()
     latents = encode_all(enc, data, gather)
     norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
@@ -283,7 +305,7 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")
     plot_losses(dt_hist, "phase 2: decision transformer (action MSE)", out / "loss_dt.png")
     rtg_user = data.rtg_raw[tr] / cfg.rtg_scale
-    summary = {"map_res_m": float(load_manifest(data_dir)["settings"]["sim"]["observation"]["res_m"]),
+    summary = {"map_res_m": res_m,
                "trajectories": len(data.expert), "steps": data.n_steps, "train_steps": len(tr), "val_steps": len(va),
                "worlds": len(set(data.world_key)), "ae_wall_s": round(t1 - t0, 1), "dt_wall_s": round(t2 - t1, 1),
                "ae_final": ae_hist[-1] if ae_hist else None, "dt_final": dt_hist[-1] if dt_hist else None,

@@ -134,22 +134,45 @@ def test_rtg_outside_range_is_clamped_with_one_warning(model, caplog):
 
 def test_non_finite_output_gives_no_plan(model):
     from planner.observation import ObservationConfig, build_observation
-    from planner.policy import DTPlanner
+    from planner.policy import DTPlanner, DTRuntimeConfig
 
     _, _, out = model
-    p = DTPlanner(out)
+    p = DTPlanner(out, cfg=DTRuntimeConfig(max_speed_m_s=100.0))  # a tiny model's plans may be fast
     cfg = ObservationConfig()
     obs = build_observation(0.0, np.zeros(cfg.shape, np.uint8), np.zeros(3), np.array([1.0, 1.0, -1.5]),
                             np.zeros(3), np.zeros(3), np.array([20.0, 1.0, -1.5]), cfg)
     assert p.plan(obs) is not None
 
-    class NaNSession:
-        def run(self, *_args, **_kw):
-            return [np.full((1, p.k, 9), np.nan, np.float32)]
-
-    p._dt = NaNSession()
-    assert p.plan(obs) is None
+    p._dt = _Fixed(np.nan)
+    assert p.plan(obs) is None and p.last_reject == "non_finite"
     assert len(p._ctx) == 1  # the bad step did not enter the context
+
+
+class _Fixed:
+    """An ONNX session stand-in that answers every step with one value."""
+
+    def __init__(self, value: float):
+        self.value = value
+
+    def run(self, _names, feeds):
+        return [np.full(feeds["action"].shape, self.value, np.float32)]
+
+
+def test_plan_faster_than_the_limit_is_not_returned(model):
+    from planner.observation import ObservationConfig, build_observation
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    _, _, out = model
+    cfg = ObservationConfig()
+    obs = build_observation(0.0, np.zeros(cfg.shape, np.uint8), np.zeros(3), np.array([1.0, 1.0, -1.5]),
+                            np.zeros(3), np.zeros(3), np.array([20.0, 1.0, -1.5]), cfg)
+    for limit, expect_plan in ((1.2, False), (1e4, True)):
+        p = DTPlanner(out, cfg=DTRuntimeConfig(max_speed_m_s=limit))
+        p._dt = _Fixed(0.99)  # near the tanh limit on every coefficient: metres per second within the plan
+        plan = p.plan(obs)
+        assert (plan is not None) == expect_plan
+        if not expect_plan:
+            assert p.last_reject == "too_fast"
 
 
 def test_bench_planner_reports_onnxruntime_and_torch_step_times(model, capsys):
@@ -201,3 +224,12 @@ def test_plan_into_a_known_obstacle_is_not_returned(model):
     assert not p._clear(moving([1.0, 0.0, 0.0]), obs)  # into the wall within a second
     assert p._clear(moving([-1.0, 0.0, 0.0]), obs)  # away from it
     assert p._clear(moving([0.0, 1.0, 0.0]), obs)  # along it, 0.5 m off
+
+    # Already inside the margin (0.3 m from the wall face, 0.23 m of conservative clearance): only a plan that
+    # does not close in is returned.
+    pos[0] = 1.40
+    obs = build_observation(0.0, o_map, np.array([-3.9, -3.9, -1.9]), pos, np.zeros(3), np.zeros(3),
+                            np.array([20.0, 1.0, -1.5]), cfg)
+    assert p._clear(moving([-0.5, 0.0, 0.0]), obs)  # backs off
+    assert p._clear(moving([0.0, 1.0, 0.0]), obs)  # along it: inside the margin, but not closing in
+    assert not p._clear(moving([0.01, 0.0, 0.0]), obs)  # creeps in 1.5 cm: replan by replan, the ratchet that collided
