@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="fly planners in simulated worlds and write the paper's tables")
     ev.add_argument("--planners", default="medial,ego,safe-ego,vigo", help="comma-separated planner names")
-    ev.add_argument("--suite", default="both", help="grid, random or both")
+    ev.add_argument("--suite", default="both", help="grid, random, both, or comma-separated (grid,random)")
     ev.add_argument("--episodes", type=int, default=5, help="worlds per suite (world i from seed + i)")
     ev.add_argument("--seed", type=int, default=1000)
     ev.add_argument("--out", required=True, help="output directory")
@@ -124,12 +124,14 @@ def _validate_eval(args: argparse.Namespace) -> tuple[list[str], list[str]]:
             raise UsageError(f"--planners: unknown planner {name!r} (choose from {', '.join(PLANNER_NAMES)})")
     if len(set(planners)) != len(planners):
         raise UsageError("--planners: a planner is named twice")
-    if args.suite == "both":
-        suites = list(SUITES)
-    elif args.suite in SUITES:
-        suites = [args.suite]
-    else:
-        raise UsageError(f"--suite: unknown suite {args.suite!r} (choose from grid, random, both)")
+    names = [s.strip() for s in args.suite.split(",") if s.strip()]
+    suites = list(SUITES) if names == ["both"] else names
+    bad = [s for s in suites if s not in SUITES]
+    if not suites or bad:
+        raise UsageError(f"--suite: unknown suite {(bad or [args.suite])[0]!r} (choose from grid, random, both, "
+                         "or a comma-separated list)")
+    if len(set(suites)) != len(suites):
+        raise UsageError("--suite: a suite is named twice")
     if args.episodes < 1:
         raise UsageError(f"--episodes: must be at least 1, got {args.episodes}")
     if args.workers < 1:

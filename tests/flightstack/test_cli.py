@@ -14,6 +14,8 @@ def _run(argv, capsys):
 @pytest.mark.parametrize("extra, needle", [
     (["--planners", "medial,teleport"], "unknown planner 'teleport'"),
     (["--suite", "forest"], "unknown suite 'forest'"),
+    (["--suite", "grid,forest"], "unknown suite 'forest'"),
+    (["--suite", "grid,grid"], "a suite is named twice"),
     (["--episodes", "0"], "--episodes: must be at least 1"),
     (["--workers", "0"], "--workers: must be at least 1"),
     (["--sensing", "sonar"], "unknown sensing 'sonar'"),
@@ -59,3 +61,16 @@ def test_bad_config_file_is_one_line_naming_the_key(tmp_path, capsys):
     code, err = _run(["eval", "--out", str(out), "--sim-config", str(cfg)], capsys)
     assert code == 2 and "episode.goal_tolerance: unknown key" in err[0]
     assert not out.exists()
+
+
+def test_suite_takes_the_collect_spelling_too():
+    import argparse
+
+    from flightstack.cli import _validate_eval
+
+    ns = argparse.Namespace(planners="medial", suite="grid,random", episodes=1, workers=1, sensing="oracle")
+    assert _validate_eval(ns)[1] == ["grid", "random"]
+    ns.suite = "both"
+    assert _validate_eval(ns)[1] == ["grid", "random"]
+    ns.suite = "random"
+    assert _validate_eval(ns)[1] == ["random"]

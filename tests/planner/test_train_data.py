@@ -91,3 +91,16 @@ def test_actions_and_targets_turn_with_the_trajectory_they_describe():
         target = rng.normal(size=12)
         moved = transform_xy(target[None], m[None])[0].reshape(4, 3)
         np.testing.assert_allclose(moved, target.reshape(4, 3) @ m3.T, atol=1e-6)
+
+
+def test_autoencoder_weights_peak_at_the_vehicle_and_fall_to_one():
+    from planner.train import near_weights
+
+    w = near_weights((100, 100, 10), 0.1, gain=4.0, radius_m=2.0)[..., 0]
+    assert w.shape == (100, 100)
+    np.testing.assert_allclose(w[49:51, 49:51], 5.0, atol=0.01)  # the four cells round the centre
+    np.testing.assert_allclose(w[0, 0], 1.0, atol=0.01)  # 7 m away
+    r = np.hypot(*np.meshgrid(np.arange(100) - 49.5, np.arange(100) - 49.5, indexing="ij"))
+    order = np.argsort(r.ravel())
+    assert np.all(np.diff(w.ravel()[order]) <= 1e-6)  # never rises away from the vehicle
+    np.testing.assert_allclose(w[20, 49], 1 + 4 * np.exp(-((2.95**2 + 0.05**2) / 8)), atol=1e-4)
