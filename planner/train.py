@@ -30,6 +30,7 @@ from planner.train_data import (
     split_by_world,
     symmetries,
     transform_actions,
+    transform_maps,
     transform_xy,
     windows,
 )
@@ -138,7 +139,8 @@ def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: Train
         opt.step()
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
-            history.append({"step": step, "train": loss.item(), **_ae_val(enc, dec, data, va, pos_weight, weight, near)})
+            val = _ae_val(enc, dec, data, va, pos_weight, weight, near)
+            history.append({"step": step, "train": loss.item(), **val})
             bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
             _save(ckpt, {"enc": enc.state_dict(), "dec": dec.state_dict(), "opt": opt.state_dict(), "step": step,
@@ -171,17 +173,17 @@ def _ae_val(enc: MapEncoder, dec: MapDecoder, data: StepData, va: np.ndarray, pw
 
 
 @torch.no_grad()
-def encode_all(enc: MapEncoder, data: StepData, gather: tuple[np.ndarray, np.ndarray] | None = None,
-               batch: int = 256) -> np.ndarray:
-    """Latents (S, L) of every step's map, or (n_sym, S, L) of every symmetric copy when ``gather`` is given."""
-    if gather is None:
-        gather = tuple(g[:1] for g in map_indices(symmetries()[:1], data.obs_shape))
-    out = np.empty((len(gather[0]), data.n_steps, enc.fc.out_features), np.float32)
-    for a in range(0, data.n_steps, batch):
+def encode_all(enc: MapEncoder, data: StepData, mats: np.ndarray | None = None, batch: int = 256,
+               progress: bool = False) -> np.ndarray:
+    """Latents (n_sym, S, L) of every step's map under each symmetry in ``mats`` (default: the identity only)."""
+    mats = symmetries()[:1] if mats is None else mats
+    out = np.empty((len(mats), data.n_steps, enc.fc.out_features), np.float32)
+    starts = range(0, data.n_steps, batch)
+    for a in tqdm(starts, desc="latents", unit="batch", disable=not progress, file=sys.stderr):
         idx = np.arange(a, min(a + batch, data.n_steps))
         maps = data.maps(idx)
-        for v in range(len(gather[0])):
-            out[v, idx] = enc(torch.from_numpy(np.ascontiguousarray(maps[:, gather[0][v], gather[1][v]]))).numpy()
+        for v, m in enumerate(mats):
+            out[v, idx] = enc(torch.from_numpy(transform_maps(maps, m))).numpy()
     return out
 
 
@@ -298,7 +300,7 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     res_m = float(load_manifest(data_dir)["settings"]["sim"]["observation"]["res_m"])
     enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, gather, res_m)
     t1 = time.perf_counter()
-    latents = encode_all(enc, data, gather)
+    latents = encode_all(enc, data, mats, progress=progress)
     norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
     model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats)
     t2 = time.perf_counter()

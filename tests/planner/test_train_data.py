@@ -104,3 +104,14 @@ def test_autoencoder_weights_peak_at_the_vehicle_and_fall_to_one():
     order = np.argsort(r.ravel())
     assert np.all(np.diff(w.ravel()[order]) <= 1e-6)  # never rises away from the vehicle
     np.testing.assert_allclose(w[20, 49], 1 + 4 * np.exp(-((2.95**2 + 0.05**2) / 8)), atol=1e-4)
+
+
+def test_map_transform_by_reversals_equals_the_gather():
+    from planner.train_data import map_indices, symmetries, transform_maps
+
+    shape = (100, 100, 10)
+    maps = np.random.default_rng(3).random((2, *shape)).astype(np.float32)
+    mats = symmetries()
+    ix, iy = map_indices(mats, shape)
+    for v, m in enumerate(mats):
+        np.testing.assert_array_equal(transform_maps(maps, m), maps[:, ix[v], iy[v]])
