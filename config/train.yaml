@@ -19,6 +19,8 @@ ae_train:
   batch: 64
   lr: 0.001
   pos_weight: 4.0
+  near_gain: 4.0            # cell weight 1 + 4 exp(-r^2 / 2 (2 m)^2): the near field first (docs/decisions.md D20)
+  near_radius_m: 2.0
   val_every: 250
 dt:
   embed_dim: 128
