@@ -23,7 +23,16 @@ from tqdm import tqdm
 from flightstack.config import to_dict
 from flightstack.planners import PlannersConfig, make_planner, make_sensing
 from flightstack.settings import SimConfig
-from planner.collect import CollectConfig, TrajectoryJob, draw_endpoints, draw_style, fit_actions, plan_jobs, styled
+from planner.collect import (
+    CollectConfig,
+    TrajectoryJob,
+    draw_endpoints,
+    draw_style,
+    fit_actions,
+    fit_plan_actions,
+    plan_jobs,
+    styled,
+)
 from planner.dataset import TRAJ_DIR, TrajectoryRecord, build_manifest, encode, pack_maps, write_bytes_atomic
 from planner.observation import Observation
 from planner.reward import reward
@@ -48,9 +57,11 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
     world = World(dataclasses.replace(spec, start_ned_m=tuple(start), goal_ned_m=tuple(goal)))
     steps: list[Observation] = []
     plans: list[Trajectory] = [Trajectory.hold(0.0, world.start)]
+    own: list[Trajectory | None] = []
 
     def record(obs: Observation, traj: Trajectory | None, _state: Any) -> None:
         steps.append(obs)
+        own.append(traj)
         if traj is not None:
             plans.append(traj)
 
@@ -65,9 +76,10 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
             "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
             "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
             "horizon_s": cfg.horizon_s, "style": style}
-    rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]),
-                           fit_actions(steps, plans, cfg), np.array([reward(m) for m in maps]), done,
-                           np.array([o.stamp_s for o in steps]), np.stack([o.pos_ned_m for o in steps]))
+    executed = fit_actions(steps, plans, cfg)
+    rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), executed,
+                           np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
+                           np.stack([o.pos_ned_m for o in steps]), fit_plan_actions(steps, own, executed, cfg))
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
                                    "wall_s": log.wall_s}
 

@@ -121,6 +121,21 @@ def executed_reference(plans: list[Trajectory], t_s: np.ndarray) -> np.ndarray:
     return out
 
 
+def fit_plan_actions(steps: list[Observation], own: list[Trajectory | None], executed: np.ndarray,
+                     cfg: CollectConfig) -> np.ndarray:
+    """(T, 9) a3..a5 fitted to the plan the expert made at each step, over the horizon: a function of what the
+    expert saw then, unlike the executed reference, which also holds its next replans. Where it made no plan
+    (the fallback flew) the executed fit ``executed`` stands in."""
+    taus = np.linspace(cfg.horizon_s / cfg.fit_samples, cfg.horizon_s, cfg.fit_samples)
+    actions = np.array(executed, dtype=float, copy=True)
+    for i, (obs, plan) in enumerate(zip(steps, own)):
+        if plan is None:
+            continue
+        head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
+        actions[i] = quintic.fit_tail(head, taus, plan.sample(obs.stamp_s + taus)).reshape(-1)
+    return actions
+
+
 def fit_actions(steps: list[Observation], plans: list[Trajectory], cfg: CollectConfig) -> np.ndarray:
     """(T, 9) action per step: a3..a5 fitted to the executed reference over the horizon."""
     taus = np.linspace(cfg.horizon_s / cfg.fit_samples, cfg.horizon_s, cfg.fit_samples)

@@ -105,7 +105,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
         "rtg_scale": norm.rtg_scale, "rtg_norm": norm.rtg_norm,
         "rtg_units": f"N-step return in occupied cells within delta, divided by {norm.rtg_scale:g}",
         "n_step": cfg.n_step if cfg.n_step is not None else "episode", "horizon_s": norm.horizon_s,
-        "reward_timing": cfg.reward_timing, "context_actions": cfg.context_actions,
+        "reward_timing": cfg.reward_timing, "context_actions": cfg.context_actions, "action_label": cfg.action_label,
         "rtg_range": [round(float(rtg_user.min()), 4), round(float(rtg_user.max()), 4)],
         "rtg_default": round(float(np.median(rtg_user)), 4),
         "data_digest": data.digest, "parity": checks, "train_config": to_dict(cfg), "training": training,

@@ -76,6 +76,10 @@ class TrainConfig:
     zeros: with them on, the first model predicted from its own action history (R² 0.85 → 0.10 with the actions
     zeroed, 0.80 with another window's map) and ignored the map and the RTG — behaviour cloning's copycat
     problem. The runtime reads this from the card."""
+    action_label: str = field(default="executed", metadata={"choices": ("executed", "plan")})
+    """What the action is fitted to: the executed reference over the horizon (the issue's "what the expert then
+    flew", which also holds its next replans), or the expert's own plan of that step (a function of what it saw).
+    Records collected before plan_action existed only have the first."""
     reward_timing: str = field(default="next", metadata={"choices": ("next", "current")})
     """Step t's reward counts the window its action leads to (next, the MDP's r(s_t, a_t)) or its own window."""
     rtg_scale: float = field(default=100.0, metadata={"min": 1e-6})
@@ -291,7 +295,7 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     t0 = time.perf_counter()
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
-    data = load_steps(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing)
+    data = load_steps(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label)
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")

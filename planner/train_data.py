@@ -62,9 +62,12 @@ def step_rewards(reward: np.ndarray, timing: str) -> np.ndarray:
 
 
 def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",),
-               reward_timing: str = "next") -> StepData:
+               reward_timing: str = "next", action_label: str = "executed") -> StepData:
     """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (an expert flight
-    that collided or timed out is not expert behaviour); ``n_step`` None = whole-episode RTG."""
+    that collided or timed out is not expert behaviour); ``n_step`` None = whole-episode RTG; ``action_label``
+    ``executed`` (the fit to the executed reference) or ``plan`` (the fit to the expert's own plan)."""
+    if action_label not in ("executed", "plan"):
+        raise ValueError(f"action_label must be 'executed' or 'plan', got {action_label!r}")
     manifest = load_manifest(root)
     files = [e for e in manifest["files"] if e["outcome"] in outcomes]
     if not files:
@@ -79,7 +82,10 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
         horizon = float(rec.meta["horizon_s"])
         parts["bits"].append(rec.o_map_bits)
         parts["target"].append(rec.o_target)
-        parts["action"].append(rec.action)
+        if action_label == "plan" and rec.plan_action is None:
+            raise ValueError(f"{root / entry['file']}: no plan_action recorded (collected before it was); "
+                             "recollect, or train with action_label: executed")
+        parts["action"].append(rec.plan_action if action_label == "plan" else rec.action)
         parts["reward"].append(rec.reward)
         parts["rtg"].append(n_step_rtg(step_rewards(rec.reward, reward_timing), n_step))
         parts["start"].append(np.full(rec.steps, offset))

@@ -51,6 +51,7 @@ def test_collect_writes_records_and_a_manifest(model):
     rec = decode(trajectory_files(data)[0])
     assert rec.o_map(tuple(rec.meta["obs_shape"])).shape == (rec.steps, 100, 100, 10)
     assert rec.action.shape == (rec.steps, 9) and np.all(np.isfinite(rec.action))
+    assert rec.plan_action.shape == (rec.steps, 9) and np.all(np.isfinite(rec.plan_action))
     assert rec.done[-1] and not rec.done[:-1].any()
     assert manifest["bytes_per_step"] < 12_500  # bit-packed and compressed
 
@@ -233,3 +234,22 @@ def test_plan_into_a_known_obstacle_is_not_returned(model):
     assert p._clear(moving([-0.5, 0.0, 0.0]), obs)  # backs off
     assert p._clear(moving([0.0, 1.0, 0.0]), obs)  # along it: inside the margin, but not closing in
     assert not p._clear(moving([0.01, 0.0, 0.0]), obs)  # creeps in 1.5 cm: replan by replan, the ratchet that collided
+
+
+def test_plan_labels_load_and_records_without_them_are_named(model, tmp_path):
+    import dataclasses
+
+    from planner.dataset import build_manifest, encode
+    from planner.train_data import load_steps
+
+    _, data, _ = model
+    executed, plan = load_steps(data, 2), load_steps(data, 2, action_label="plan")
+    assert executed.action.shape == plan.action.shape and not np.allclose(executed.action, plan.action)
+    old = tmp_path / "old"
+    (old / "trajectories").mkdir(parents=True)
+    for f in trajectory_files(data):  # as collected before plan_action was recorded
+        (old / "trajectories" / f.name).write_bytes(encode(dataclasses.replace(decode(f), plan_action=None)))
+    build_manifest(old, json.loads((data / "collect.json").read_text()))
+    assert load_steps(old, 2).action.shape == executed.action.shape
+    with pytest.raises(ValueError, match="no plan_action recorded"):
+        load_steps(old, 2, action_label="plan")
