@@ -104,13 +104,18 @@ def _load(path: Path) -> dict[str, Any] | None:
     return torch.load(path, weights_only=False) if path.exists() else None
 
 
-def near_weights(obs_shape: tuple[int, int, int], res_m: float, gain: float, radius_m: float) -> np.ndarray:
-    """(X, Y, 1) BCE weights, 1 far away and 1 + gain at the vehicle (the window centre)."""
+def cell_radius_m(obs_shape: tuple[int, int, int], res_m: float) -> np.ndarray:
+    """(X, Y, 1) horizontal distance of each cell centre from the vehicle (the window centre)."""
     x, y, _ = obs_shape
     cx = (np.arange(x) + 0.5 - x / 2) * res_m
     cy = (np.arange(y) + 0.5 - y / 2) * res_m
-    r2 = cx[:, None] ** 2 + cy[None, :] ** 2
-    return (1.0 + gain * np.exp(-r2 / (2 * radius_m**2)))[..., None].astype(np.float32)
+    return np.hypot(cx[:, None], cy[None, :])[..., None]
+
+
+def near_weights(obs_shape: tuple[int, int, int], res_m: float, gain: float, radius_m: float) -> np.ndarray:
+    """(X, Y, 1) BCE weights, 1 far away and 1 + gain at the vehicle."""
+    r = cell_radius_m(obs_shape, res_m)
+    return (1.0 + gain * np.exp(-(r**2) / (2 * radius_m**2))).astype(np.float32)
 
 
 def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: TrainConfig, ckpt: Path,
@@ -130,7 +135,7 @@ def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: Train
     tc = cfg.ae_train
     pos_weight = torch.tensor(tc.pos_weight)
     weight = torch.from_numpy(near_weights(data.obs_shape, res_m, tc.near_gain, tc.near_radius_m))
-    near = torch.from_numpy(near_weights(data.obs_shape, res_m, 1.0, tc.near_radius_m) > 1.0 + np.exp(-0.5))
+    near = torch.from_numpy(cell_radius_m(data.obs_shape, res_m) <= tc.near_radius_m)
     bar = tqdm(total=tc.steps, initial=step, desc="phase 1: autoencoder", disable=not progress, file=sys.stderr)
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 1, step])
