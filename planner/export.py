@@ -14,7 +14,7 @@ import torch
 
 from planner.card import CARD_FILE, CARD_FORMAT, sha256_of
 from planner.dt_model import DecisionTransformer, MapEncoder
-from planner.train_data import Normalization, StepData, windows
+from planner.train_data import Normalization, StepData, window_inputs
 
 DT_INPUTS = ("rtg", "latent", "target", "action", "mask")
 TORCH_WEIGHTS = "torch_weights.pt"
@@ -31,11 +31,7 @@ def _export(module: torch.nn.Module, args: tuple, path: Path, inputs: list[str],
 def dt_example(data: StepData, latents: np.ndarray, norm: Normalization, end: int, k: int,
                context_actions: bool = True) -> tuple[np.ndarray, ...]:
     """DT inputs (batch 1) of the window ending at step ``end`` of the dataset, as the runtime feeds them."""
-    idx, mask = windows(data, np.array([end]), k)
-    rtg = norm.rtg_in(data.rtg_raw[idx] / norm.rtg_scale)[..., None]
-    act = norm.action_in(data.action[idx])
-    return (rtg, latents[idx], norm.target_in(data.target[idx]), act if context_actions else np.zeros_like(act),
-            mask)
+    return window_inputs(data, latents[None], norm, np.array([end]), k, context_actions)[:5]
 
 
 def parity(enc: MapEncoder, model: DecisionTransformer, enc_path: Path, dt_path: Path,

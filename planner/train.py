@@ -26,13 +26,10 @@ from planner.train_data import (
     StepData,
     fit_normalization,
     load_steps,
-    map_indices,
     split_by_world,
     symmetries,
-    transform_actions,
     transform_maps,
-    transform_xy,
-    windows,
+    window_inputs,
 )
 
 
@@ -119,8 +116,7 @@ def near_weights(obs_shape: tuple[int, int, int], res_m: float, gain: float, rad
 
 
 def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: TrainConfig, ckpt: Path,
-                      progress: bool, gather: tuple[np.ndarray, np.ndarray],
-                      res_m: float = 0.1) -> tuple[MapEncoder, list[dict]]:
+                      progress: bool, mats: np.ndarray, res_m: float = 0.1) -> tuple[MapEncoder, list[dict]]:
     """Phase 1. Returns the trained (then frozen) encoder and the loss history."""
     torch.manual_seed(cfg.seed)
     enc = MapEncoder(cfg.ae, data.obs_shape)
@@ -140,8 +136,10 @@ def train_autoencoder(data: StepData, tr: np.ndarray, va: np.ndarray, cfg: Train
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 1, step])
         maps = data.maps(rng.choice(tr, tc.batch))
-        v = rng.integers(0, len(gather[0]), tc.batch)
-        x = torch.from_numpy(maps[np.arange(tc.batch)[:, None, None], gather[0][v], gather[1][v]])
+        v = rng.integers(0, len(mats), tc.batch)  # each map under its own symmetry
+        for u in np.unique(v):
+            maps[v == u] = transform_maps(maps[v == u], mats[u])
+        x = torch.from_numpy(maps)
         loss = F.binary_cross_entropy_with_logits(dec(enc(x)), x, weight=weight, pos_weight=pos_weight)
         opt.zero_grad()
         loss.backward()
@@ -196,21 +194,9 @@ def encode_all(enc: MapEncoder, data: StepData, mats: np.ndarray | None = None, 
     return out
 
 
-def _dt_batch(data: StepData, latents: np.ndarray, norm: Normalization, ends: np.ndarray, k: int,
-              context_actions: bool = True, variant: np.ndarray | None = None,
-              mats: np.ndarray | None = None) -> tuple[torch.Tensor, ...]:
-    """(rtg, latent, target, context actions, mask, target actions) for the windows ending at ``ends``; window b
-    seen under symmetry ``mats[variant[b]]`` (``latents`` (n_sym, S, L) holds every copy's latents)."""
-    idx, mask = windows(data, ends, k)
-    variant = np.zeros(len(ends), int) if variant is None else variant
-    mats = symmetries()[:1] if mats is None else mats
-    m = np.repeat(mats[variant][:, None], k, axis=1)  # (B, K, 2, 2)
-    rtg = norm.rtg_in(data.rtg_raw[idx] / norm.rtg_scale)[..., None]
-    t = torch.from_numpy
-    act = norm.action_in(transform_actions(data.action[idx], m))
-    target = norm.target_in(transform_xy(data.target[idx], m))
-    shown = act if context_actions else np.zeros_like(act)
-    return (t(rtg), t(latents[variant[:, None], idx]), t(target), t(shown), t(mask), t(act))
+def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
+    """:func:`planner.train_data.window_inputs` as tensors."""
+    return tuple(torch.from_numpy(a) for a in window_inputs(*args, **kw))
 
 
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
@@ -305,9 +291,8 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")
     mats = symmetries() if cfg.augment else symmetries()[:1]
-    gather = map_indices(mats, data.obs_shape)
     res_m = float(load_manifest(data_dir)["settings"]["sim"]["observation"]["res_m"])
-    enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, gather, res_m)
+    enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, mats, res_m)
     t1 = time.perf_counter()
     latents = encode_all(enc, data, mats, progress=progress)
     norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)

@@ -175,6 +175,23 @@ def fit_normalization(data: StepData, idx: np.ndarray, rtg_scale: float, action_
                          rtg_norm)
 
 
+def window_inputs(data: StepData, latents: np.ndarray, norm: Normalization, ends: np.ndarray, k: int,
+                  context_actions: bool = True, variant: np.ndarray | None = None,
+                  mats: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """DT inputs (rtg, latent, target, context actions, mask) and the target actions for the windows ending at
+    ``ends``, as the runtime feeds them; window b seen under symmetry ``mats[variant[b]]`` (``latents``
+    (n_sym, S, L) holds every copy's latents). Past actions are zeros unless ``context_actions``."""
+    idx, mask = windows(data, ends, k)
+    variant = np.zeros(len(ends), int) if variant is None else variant
+    mats = symmetries()[:1] if mats is None else mats
+    m = np.repeat(mats[variant][:, None], k, axis=1)  # (B, K, 2, 2)
+    rtg = norm.rtg_in(data.rtg_raw[idx] / norm.rtg_scale)[..., None]
+    act = norm.action_in(transform_actions(data.action[idx], m))
+    target = norm.target_in(transform_xy(data.target[idx], m))
+    shown = act if context_actions else np.zeros_like(act)
+    return rtg, latents[variant[:, None], idx], target, shown, mask, act
+
+
 def windows(data: StepData, ends: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Step indices (B, K) of the context windows ending at ``ends``, left-padded within each trajectory, and
     the mask (B, K): 1 for real steps, 0 for padding (whose index repeats the trajectory's first step)."""
@@ -198,29 +215,16 @@ def symmetries() -> np.ndarray:
     return np.array(mats)
 
 
-def map_indices(mats: np.ndarray, shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Gather indices (n, X, Y) so that ``o_map[ix, iy]`` is the window transformed by each matrix, about the
-    vehicle's cell shape // 2 (cells pushed past an edge wrap around: they are 5 m out, far beyond δ)."""
-    nx, ny = shape[:2]
-    cx, cy = nx // 2, ny // 2
-    gi, gj = np.meshgrid(np.arange(nx) - cx, np.arange(ny) - cy, indexing="ij")
-    out = np.stack([gi, gj], axis=-1)  # (X, Y, 2): offsets of the output cells
-    ix, iy = [], []
-    for m in mats:
-        src = out @ np.linalg.inv(m).T  # the source offset of each output cell (m is orthogonal: inv = T)
-        ix.append((np.rint(src[..., 0]).astype(int) + cx) % nx)
-        iy.append((np.rint(src[..., 1]).astype(int) + cy) % ny)
-    return np.stack(ix), np.stack(iy)
-
-
 def transform_maps(maps: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """Maps (B, X, Y, Z) under one plane symmetry ``m``: the cells :func:`map_indices` gathers (a test checks all
-    8), from a transpose and per-axis reversals about the vehicle's cell — 1.6–2.7× faster than the 2-D gather."""
+    """Maps (B, X, Y, Z) under one plane symmetry ``m``, about the vehicle's cell shape // 2: cell offset o moves
+    to m·o, and cells pushed past an edge wrap round (they are 5 m out, far beyond δ). A test checks all 8 against
+    the window of the transformed world, cell for cell. A transpose and per-axis reversals, 1.6–2.7× faster than
+    a 2-D gather."""
     swap = m[0, 0] == 0
     sx, sy = (m[0, 1], m[1, 0]) if swap else (m[0, 0], m[1, 1])
     y = np.swapaxes(maps, 1, 2) if swap else maps
     if sx < 0:
-        y = np.take(y, (-np.arange(y.shape[1])) % y.shape[1], axis=1)  # offset o → −o (wrapping, as the gather)
+        y = np.take(y, (-np.arange(y.shape[1])) % y.shape[1], axis=1)  # offset o → −o about cell X // 2
     if sy < 0:
         y = np.take(y, (-np.arange(y.shape[2])) % y.shape[2], axis=2)
     return np.ascontiguousarray(y)

@@ -57,20 +57,20 @@ def test_normalization_puts_actions_inside_tanh_and_roundtrips():
 
 
 def test_each_symmetry_maps_the_window_of_a_world_to_the_window_of_the_transformed_world():
-    from planner.train_data import map_indices, symmetries
+    from planner.train_data import symmetries, transform_maps
     from sim import scenes
     from sim.world import box, cylinder
 
     mats = symmetries()
     assert len({m.tobytes() for m in mats}) == 8
-    ix, iy = map_indices(mats, (100, 100, 10))
     c, pa, pb, hb = np.array([10.05, 10.05]), np.array([1.53, 0.47]), np.array([-2.02, 1.23]), np.array([0.61, 0.23])
     world = scenes.scene([cylinder(tuple(c + pa), 0.31, 5.0), box(tuple(c + pb), tuple(hb), 0.0, 5.0)])
     o_map = scenes.observe(world, (10.05, 10.05, -1.5)).o_map
-    for k, m in enumerate(mats):
+    for m in mats:
         moved = scenes.scene([cylinder(tuple(c + m @ pa), 0.31, 5.0), box(tuple(c + m @ pb), tuple(np.abs(m @ hb)),
                                                                             0.0, 5.0)])
-        np.testing.assert_array_equal(o_map[ix[k], iy[k]], scenes.observe(moved, (10.05, 10.05, -1.5)).o_map)
+        expected = scenes.observe(moved, (10.05, 10.05, -1.5)).o_map
+        np.testing.assert_array_equal(transform_maps(o_map[None], m)[0], expected)
 
 
 def test_actions_and_targets_turn_with_the_trajectory_they_describe():
@@ -104,17 +104,6 @@ def test_autoencoder_weights_peak_at_the_vehicle_and_fall_to_one():
     order = np.argsort(r.ravel())
     assert np.all(np.diff(w.ravel()[order]) <= 1e-6)  # never rises away from the vehicle
     np.testing.assert_allclose(w[20, 49], 1 + 4 * np.exp(-((2.95**2 + 0.05**2) / 8)), atol=1e-4)
-
-
-def test_map_transform_by_reversals_equals_the_gather():
-    from planner.train_data import map_indices, symmetries, transform_maps
-
-    shape = (100, 100, 10)
-    maps = np.random.default_rng(3).random((2, *shape)).astype(np.float32)
-    mats = symmetries()
-    ix, iy = map_indices(mats, shape)
-    for v, m in enumerate(mats):
-        np.testing.assert_array_equal(transform_maps(maps, m), maps[:, ix[v], iy[v]])
 
 
 def test_plan_action_is_the_experts_own_plan_and_the_executed_fit_where_it_made_none():
