@@ -149,7 +149,7 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
     t_sw, r0, r1 = switch
     res["switch"] = run_eval(["dt"], ["grid", "random"], 1, HELD_OUT_SEED, runs / "switch", workers, "camera", sim,
                              pcfg, dt=DTOptions((r0,), str(model_dir), (t_sw, r1)))
-    bench = bench_dt(str(model_dir), 60)
+    bench = {**bench_dt(str(model_dir), 60), "model": _rel(model_dir)}  # the report names paths from the repo
     wall = time.perf_counter() - t0
     claims = {s: check_claims(res[s]) for s in ("camera", "oracle")}
     fig_dir = out_md.parent / out_md.stem
