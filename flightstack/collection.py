@@ -56,14 +56,11 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
     start, goal = draw_endpoints(World(spec), job, cfg, sim.worlds.layout)
     world = World(dataclasses.replace(spec, start_ned_m=tuple(start), goal_ned_m=tuple(goal)))
     steps: list[Observation] = []
-    plans: list[Trajectory] = [Trajectory.hold(0.0, world.start)]
-    own: list[Trajectory | None] = []
+    own: list[Trajectory | None] = []  # the expert's plan at each step, None where the fallback flew
 
     def record(obs: Observation, traj: Trajectory | None, _state: Any) -> None:
         steps.append(obs)
         own.append(traj)
-        if traj is not None:
-            plans.append(traj)
 
     sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
     style = draw_style(job, cfg)
@@ -76,7 +73,7 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
             "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
             "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
             "horizon_s": cfg.horizon_s, "style": style}
-    executed = fit_actions(steps, plans, cfg)
+    executed = fit_actions(steps, [Trajectory.hold(0.0, world.start), *(p for p in own if p is not None)], cfg)
     rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), executed,
                            np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
                            np.stack([o.pos_ned_m for o in steps]), fit_plan_actions(steps, own, executed, cfg))
