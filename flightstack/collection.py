@@ -29,7 +29,10 @@ from planner.collect import (
     draw_endpoints,
     draw_style,
     fit_actions,
+    Perturbed,
     fit_plan_actions,
+    perturb_rng,
+    perturbs,
     plan_jobs,
     styled,
 )
@@ -56,27 +59,29 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
     start, goal = draw_endpoints(World(spec), job, cfg, sim.worlds.layout)
     world = World(dataclasses.replace(spec, start_ned_m=tuple(start), goal_ned_m=tuple(goal)))
     steps: list[Observation] = []
-    own: list[Trajectory | None] = []  # the expert's plan at each step, None where the fallback flew
+    flown: list[Trajectory | None] = []  # the plan flown from each step (expert's or detour), None: the fallback
 
     def record(obs: Observation, traj: Trajectory | None, _state: Any) -> None:
         steps.append(obs)
-        own.append(traj)
+        flown.append(traj)
 
     sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
     style = draw_style(job, cfg)
-    log = fly(world, make_planner(job.expert, styled(pcfg, job.expert, style)), sensing, sim.observation,
-              sim.episode, sim.dynamics, seed=job.index, on_step=record)
+    planner = Perturbed(make_planner(job.expert, styled(pcfg, job.expert, style)), world.distance, cfg,
+                        perturb_rng(job), active=perturbs(job, cfg))
+    log = fly(world, planner, sensing, sim.observation, sim.episode, sim.dynamics, seed=job.index, on_step=record)
+    perturbed = np.array(planner.flags, bool)
     maps = np.stack([o.o_map for o in steps])
     done = np.zeros(len(steps), bool)
     done[-1] = True
     meta = {"index": job.index, "suite": job.suite, "world_seed": job.world_seed, "expert": job.expert,
             "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
             "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
-            "horizon_s": cfg.horizon_s, "style": style}
-    executed = fit_actions(steps, [Trajectory.hold(0.0, world.start), *(p for p in own if p is not None)], cfg)
+            "horizon_s": cfg.horizon_s, "style": style, "perturbed_steps": int(perturbed.sum())}
+    executed = fit_actions(steps, [Trajectory.hold(0.0, world.start), *(p for p in flown if p is not None)], cfg)
     rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), executed,
                            np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
-                           np.stack([o.pos_ned_m for o in steps]), fit_plan_actions(steps, own, executed, cfg))
+                           np.stack([o.pos_ned_m for o in steps]), fit_plan_actions(steps, planner.expert_plans, executed, cfg, perturbed), perturbed)
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
                                    "wall_s": log.wall_s}
 

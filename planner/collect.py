@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,24 @@ class CollectConfig:
     medial_inflation_m: tuple[float, float] = field(default=(0.5, 1.2), metadata={"min": 0.1})
     ego_clearance_m: tuple[float, float] = field(default=(0.3, 1.0), metadata={"min": 0.05})
     vigo_d_thresh_m: tuple[float, float] = field(default=(0.35, 1.0), metadata={"min": 0.05})
+    perturb_fraction: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
+    """Share of trajectories with injected detours (docs/decisions.md D22): now and then, for a few steps, a
+    plan straight at the local target flies instead of the expert's, as the DT flies when it ignores an
+    obstacle; the expert then recovers from where that left it, and those recoveries are the examples the DT
+    lacked. The injected steps (and the steps whose label horizon they fall in) carry no action label."""
+    perturb_start_p: float = field(default=0.25, metadata={"min": 0.0, "max": 1.0})
+    """Chance per step that a detour starts (outside one and its gap) where it would matter: see below."""
+    perturb_near_m: float = field(default=1.0, metadata={"min": 0.0})
+    """A detour starts only where the straight plan would pass within this of an obstacle over the horizon:
+    where the expert is steering round something, not in open space."""
+    perturb_steps: tuple[int, int] = field(default=(1, 3), metadata={"min": 1})
+    """A detour lasts this many 2 Hz steps (uniform, inclusive)."""
+    perturb_gap_steps: int = field(default=3, metadata={"min": 0})
+    """Expert steps at the start and after each detour before the next may start."""
+    perturb_clearance_m: float = field(default=0.4, metadata={"min": 0.0})
+    """A straight plan flies only while it keeps this far from every obstacle (true world) over its first
+    ``perturb_check_s``: the detours bring the vehicle close, not into a collision."""
+    perturb_check_s: float = field(default=1.0, metadata={"min": 0.1})
 
 
 @dataclass(frozen=True)
@@ -56,6 +75,75 @@ class TrajectoryJob:
     @property
     def name(self) -> str:
         return f"{self.index:06d}-{self.suite}-{self.world_seed}-{self.expert}"
+
+
+def straight_plan(obs: Observation, horizon_s: float, samples: int = 20) -> Trajectory:
+    """The quintic from the observation's reference state that best fits flying straight at the local target
+    at the target speed: what a planner blind to obstacles would fly."""
+    taus = np.linspace(horizon_s / samples, horizon_s, samples)
+    head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
+    line = obs.pos_ned_m + taus[:, None] * obs.target_vel_ned_m_s
+    return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, quintic.fit_tail(head, taus, line)),
+                             horizon_s, "perturb")
+
+
+class Perturbed:
+    """An expert with injected detours (``CollectConfig.perturb_*``); ``flags`` marks each step a detour flew.
+
+    The expert plans at every step, detour or not, so its own state (warm starts, EGO's restarts) runs on as if
+    it had flown. ``clearance`` gives the true distance (m) of points (n, 3) to the nearest obstacle."""
+
+    def __init__(self, inner: Any, clearance: Callable[[np.ndarray], np.ndarray], cfg: CollectConfig,
+                 rng: np.random.Generator, active: bool = True):
+        self.inner, self.clearance, self.cfg, self.rng, self.active = inner, clearance, cfg, rng, active
+        self.name = inner.name
+        self.flags: list[bool] = []
+        self.expert_plans: list[Trajectory | None] = []
+        self.last_reject: str | None = None
+
+    def reset(self, goal_ned_m: np.ndarray) -> None:
+        self.inner.reset(goal_ned_m)
+        self.flags = []
+        self.expert_plans = []
+        self._left = 0
+        self._gap = self.cfg.perturb_gap_steps
+
+    def plan(self, obs: Observation) -> Trajectory | None:
+        own = self.inner.plan(obs)
+        self.expert_plans.append(own)
+        self.last_reject = getattr(self.inner, "last_reject", None)
+        detour = None
+        if self.active:
+            cand = straight_plan(obs, self.cfg.horizon_s)
+            if self._left == 0 and self._gap <= 0 and self.rng.random() < self.cfg.perturb_start_p:
+                ts = obs.stamp_s + np.linspace(0.0, cand.duration_s, 21)
+                if self.clearance(cand.sample(ts)).min() < self.cfg.perturb_near_m:
+                    lo, hi = self.cfg.perturb_steps
+                    self._left = int(self.rng.integers(lo, hi + 1))
+            if self._left > 0:
+                ts = obs.stamp_s + np.linspace(0.0, min(self.cfg.perturb_check_s, cand.duration_s), 11)
+                if self.clearance(cand.sample(ts)).min() >= self.cfg.perturb_clearance_m:
+                    detour = cand
+                    self._left -= 1
+                else:
+                    self._left = 0
+                if self._left == 0:
+                    self._gap = self.cfg.perturb_gap_steps
+            else:
+                self._gap -= 1
+        self.flags.append(detour is not None)
+        if detour is not None:
+            self.last_reject = None
+        return detour if detour is not None else own
+
+
+def perturbs(job: TrajectoryJob, cfg: CollectConfig) -> bool:
+    """Whether trajectory ``job`` gets detours (a seeded draw, ``perturb_fraction`` of them)."""
+    return bool(np.random.default_rng([job.world_seed, job.index, 17]).random() < cfg.perturb_fraction)
+
+
+def perturb_rng(job: TrajectoryJob) -> np.random.Generator:
+    return np.random.default_rng([job.world_seed, job.index, 19])
 
 
 def plan_jobs(n: int, suites: list[str], seed: int, sensing: str, cfg: CollectConfig) -> list[TrajectoryJob]:
@@ -122,14 +210,17 @@ def executed_reference(plans: list[Trajectory], t_s: np.ndarray) -> np.ndarray:
 
 
 def fit_plan_actions(steps: list[Observation], own: list[Trajectory | None], executed: np.ndarray,
-                     cfg: CollectConfig) -> np.ndarray:
+                     cfg: CollectConfig, flown_other: np.ndarray | None = None) -> np.ndarray:
     """(T, 9) a3..a5 fitted to the plan the expert made at each step, over the horizon: a function of what the
     expert saw then, unlike the executed reference, which also holds its next replans. Where it made no plan
-    (the fallback flew) the executed fit ``executed`` stands in."""
+    (the fallback flew) the executed fit ``executed`` stands in, unless ``flown_other`` marks that something else
+    flew there (an injected detour): then the row is NaN, no label."""
     taus = np.linspace(cfg.horizon_s / cfg.fit_samples, cfg.horizon_s, cfg.fit_samples)
     actions = np.array(executed, dtype=float, copy=True)
     for i, (obs, plan) in enumerate(zip(steps, own)):
         if plan is None:
+            if flown_other is not None and flown_other[i]:
+                actions[i] = np.nan
             continue
         head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
         actions[i] = quintic.fit_tail(head, taus, plan.sample(obs.stamp_s + taus)).reshape(-1)

@@ -3,7 +3,8 @@
 A trajectory file ``trajectories/<name>.npz`` holds, per 2 Hz step: ``o_map`` bit-packed (np.packbits over the
 flattened 100 × 100 × 10 window, 12 500 bytes before compression), ``o_target`` (12, float32), ``action``
 (a3..a5 per axis in SI units, (3, 3) as 9 float32, fitted to the executed reference), ``plan_action`` (the same
-fitted to the expert's own plan of that step), ``reward`` (int32), ``done``, and the step's stamp and reference
+fitted to the expert's own plan of that step), ``perturbed`` (the steps an injected plan flew), ``reward``
+(int32), ``done``, and the step's stamp and reference
 position; plus a JSON ``meta`` string (world, expert, start, goal, outcome). The manifest lists every
 file with its SHA-256 and carries the dataset digest and reward/RTG statistics per expert.
 No torch here: collection runs without it.
@@ -43,6 +44,9 @@ class TrajectoryRecord:
     plan_action: np.ndarray | None = None
     """(T, 9) a3..a5 fitted to the expert's own plan made at each step (the executed fit where it made none);
     None in files collected before it was recorded."""
+    perturbed: np.ndarray | None = None
+    """(T,) bool: steps where an injected straight-line plan flew instead of the expert's (collection's
+    ``perturb_*`` settings); None in files collected before perturbation existed (no step perturbed)."""
 
     @property
     def steps(self) -> int:
@@ -65,7 +69,8 @@ def encode(rec: TrajectoryRecord) -> bytes:
                         o_target=rec.o_target.astype(np.float32), action=rec.action.astype(np.float32),
                         reward=rec.reward.astype(np.int32), done=rec.done.astype(bool),
                         stamp_s=rec.stamp_s.astype(np.float32), pos_ned_m=rec.pos_ned_m.astype(np.float32),
-                        **({} if rec.plan_action is None else {"plan_action": rec.plan_action.astype(np.float32)}))
+                        **({} if rec.plan_action is None else {"plan_action": rec.plan_action.astype(np.float32)}),
+                        **({} if rec.perturbed is None else {"perturbed": rec.perturbed.astype(bool)}))
     return buf.getvalue()
 
 
@@ -74,7 +79,8 @@ def decode(data: bytes | Path) -> TrajectoryRecord:
     with np.load(src) as z:
         return TrajectoryRecord(json.loads(str(z["meta"])), z["o_map_bits"], z["o_target"], z["action"],
                                 z["reward"], z["done"], z["stamp_s"], z["pos_ned_m"],
-                                z["plan_action"] if "plan_action" in z.files else None)
+                                z["plan_action"] if "plan_action" in z.files else None,
+                                z["perturbed"] if "perturbed" in z.files else None)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:

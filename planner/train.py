@@ -201,7 +201,7 @@ def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
 
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
              cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray) -> tuple[DecisionTransformer, list[dict]]:
-    """Phase 2: action MSE over the real (unpadded) steps of each window."""
+    """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label."""
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
     tc = cfg.dt_train
@@ -218,10 +218,11 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     model.train()
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 2, step])
-        rtg, lat, tgt, shown, mask, act = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k,
-                                                    cfg.context_actions, rng.integers(0, len(mats), tc.batch), mats)
+        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k,
+                                                       cfg.context_actions, rng.integers(0, len(mats), tc.batch),
+                                                       mats)
         pred = model(rtg, lat, tgt, shown, mask)
-        loss = (((pred - act) ** 2).mean(-1) * mask).sum() / mask.sum()
+        loss = (((pred - act) ** 2).mean(-1) * w).sum() / w.sum().clamp(min=1.0)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -248,10 +249,13 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
     if len(va) == 0:
         return {}
     model.eval()
+    va = va[data.labelled(va)]
+    if len(va) == 0:
+        return {}
     ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
-    rtg, lat, tgt, shown, mask, act = _dt_batch(data, latents, norm, ends, k, context_actions)
+    rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, context_actions)
     pred = model(rtg, lat, tgt, shown, mask)
-    return {"val": float((((pred - act) ** 2).mean(-1) * mask).sum() / mask.sum()),
+    return {"val": float((((pred - act) ** 2).mean(-1) * w).sum() / w.sum().clamp(min=1.0)),
             "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
 
 

@@ -39,6 +39,14 @@ class StepData:
     obs_shape: tuple[int, int, int]
     digest: str
     horizon_s: float
+    label_ok: np.ndarray | None = None
+    """(S,) bool: the step's action label is the expert's (False around injected detours, D22); None = all."""
+
+    def labelled(self, idx: np.ndarray) -> np.ndarray:
+        """Whether each step of ``idx`` (any shape) carries an expert action label."""
+        if self.label_ok is None:
+            return np.ones(np.shape(idx), bool)
+        return self.label_ok[idx]
 
     @property
     def n_steps(self) -> int:
@@ -61,6 +69,23 @@ def step_rewards(reward: np.ndarray, timing: str) -> np.ndarray:
     raise ValueError(f"reward timing must be 'next' or 'current', got {timing!r}")
 
 
+def label_mask(stamp_s: np.ndarray, perturbed: np.ndarray | None, action: np.ndarray, horizon_s: float,
+               action_label: str) -> np.ndarray:
+    """(T,) which steps carry an expert label. ``executed``: none of the plans flown over the step's horizon
+    was an injected detour (the fit would learn the detour); ``plan``: the expert planned at that step (its plan
+    is the label even where a detour flew, as in DART), marked by a finite ``action``."""
+    ok = np.all(np.isfinite(action), axis=1)
+    if perturbed is None or action_label == "plan":
+        return ok
+    stamps = np.asarray(stamp_s, dtype=float)
+    hit = stamps[np.asarray(perturbed, bool)]
+    if len(hit) == 0:
+        return ok
+    after = np.searchsorted(hit, stamps - 1e-6)  # first detour at or after each step
+    nxt = np.where(after < len(hit), hit[np.minimum(after, len(hit) - 1)], np.inf)
+    return ok & (nxt > stamps + horizon_s + 1e-6)
+
+
 def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",),
                reward_timing: str = "next", action_label: str = "executed") -> StepData:
     """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (an expert flight
@@ -72,7 +97,8 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     files = [e for e in manifest["files"] if e["outcome"] in outcomes]
     if not files:
         raise ValueError(f"{root}: the manifest lists no trajectories with outcome in {list(outcomes)}")
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj",
+                                                          "ok")}
     keys, experts = [], []
     offset = 0
     shape = horizon = None
@@ -85,7 +111,10 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
         if action_label == "plan" and rec.plan_action is None:
             raise ValueError(f"{root / entry['file']}: no plan_action recorded (collected before it was); "
                              "recollect, or train with action_label: executed")
-        parts["action"].append(rec.plan_action if action_label == "plan" else rec.action)
+        action = np.asarray(rec.plan_action if action_label == "plan" else rec.action, dtype=np.float32)
+        ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon, action_label)
+        parts["action"].append(np.where(ok[:, None], action, 0.0))
+        parts["ok"].append(ok)
         parts["reward"].append(rec.reward)
         parts["rtg"].append(n_step_rtg(step_rewards(rec.reward, reward_timing), n_step))
         parts["start"].append(np.full(rec.steps, offset))
@@ -96,7 +125,7 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     return StepData(cat["bits"], cat["target"].astype(np.float32), cat["action"].astype(np.float32),
                     cat["reward"].astype(np.float32), cat["rtg"].astype(np.float32), cat["start"], cat["traj"],
-                    keys, experts, shape, manifest["digest"], horizon)
+                    keys, experts, shape, manifest["digest"], horizon, cat["ok"])
 
 
 def split_by_world(data: StepData, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -159,6 +188,7 @@ def fit_normalization(data: StepData, idx: np.ndarray, rtg_scale: float, action_
                       mats: np.ndarray | None = None) -> Normalization:
     """Statistics of the training steps — under every symmetry in ``mats`` when augmenting, so that x and y share
     one scale and the normalization itself stays symmetric."""
+    idx = idx[data.labelled(idx)]
     sub = idx[np.linspace(0, len(idx) - 1, min(len(idx), 40_000)).astype(int)]
     if mats is None:
         mats = symmetries()[:1]
@@ -178,9 +208,10 @@ def fit_normalization(data: StepData, idx: np.ndarray, rtg_scale: float, action_
 def window_inputs(data: StepData, latents: np.ndarray, norm: Normalization, ends: np.ndarray, k: int,
                   context_actions: bool = True, variant: np.ndarray | None = None,
                   mats: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
-    """DT inputs (rtg, latent, target, context actions, mask) and the target actions for the windows ending at
-    ``ends``, as the runtime feeds them; window b seen under symmetry ``mats[variant[b]]`` (``latents``
-    (n_sym, S, L) holds every copy's latents). Past actions are zeros unless ``context_actions``."""
+    """DT inputs (rtg, latent, target, context actions, mask), the target actions and the loss weight (B, K)
+    (the mask where the step carries an expert label) for the windows ending at ``ends``, as the runtime feeds
+    them; window b seen under symmetry ``mats[variant[b]]`` (``latents`` (n_sym, S, L) holds every copy's
+    latents). Past actions are zeros unless ``context_actions``."""
     idx, mask = windows(data, ends, k)
     variant = np.zeros(len(ends), int) if variant is None else variant
     mats = symmetries()[:1] if mats is None else mats
@@ -189,7 +220,8 @@ def window_inputs(data: StepData, latents: np.ndarray, norm: Normalization, ends
     act = norm.action_in(transform_actions(data.action[idx], m))
     target = norm.target_in(transform_xy(data.target[idx], m))
     shown = act if context_actions else np.zeros_like(act)
-    return rtg, latents[variant[:, None], idx], target, shown, mask, act
+    weight = mask * data.labelled(idx).astype(np.float32)
+    return rtg, latents[variant[:, None], idx], target, shown, mask, act, weight
 
 
 def windows(data: StepData, ends: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -52,6 +52,9 @@ def test_collect_writes_records_and_a_manifest(model):
     assert rec.o_map(tuple(rec.meta["obs_shape"])).shape == (rec.steps, 100, 100, 10)
     assert rec.action.shape == (rec.steps, 9) and np.all(np.isfinite(rec.action))
     assert rec.plan_action.shape == (rec.steps, 9) and np.all(np.isfinite(rec.plan_action))
+    for f in trajectory_files(data):
+        r = decode(f)
+        assert r.perturbed.shape == (r.steps,) and r.meta["perturbed_steps"] == int(r.perturbed.sum())
     assert rec.done[-1] and not rec.done[:-1].any()
     assert manifest["bytes_per_step"] < 12_500  # bit-packed and compressed
 
@@ -248,8 +251,10 @@ def test_plan_labels_load_and_records_without_them_are_named(model, tmp_path):
     old = tmp_path / "old"
     (old / "trajectories").mkdir(parents=True)
     for f in trajectory_files(data):  # as collected before plan_action was recorded
-        (old / "trajectories" / f.name).write_bytes(encode(dataclasses.replace(decode(f), plan_action=None)))
+        (old / "trajectories" / f.name).write_bytes(encode(dataclasses.replace(decode(f), plan_action=None,
+                                                                                perturbed=None)))
     build_manifest(old, json.loads((data / "collect.json").read_text()))
     assert load_steps(old, 2).action.shape == executed.action.shape
+    assert load_steps(old, 2).label_ok.all()  # no detours recorded: every step is labelled
     with pytest.raises(ValueError, match="no plan_action recorded"):
         load_steps(old, 2, action_label="plan")
