@@ -125,7 +125,12 @@ def build_manifest(root: Path, settings: dict[str, Any], n_step: int = 2) -> dic
                         "outcome": rec.meta["outcome"]})
         rewards.setdefault(expert, []).append(rec.reward)
         rtgs.setdefault(expert, []).append(n_step_rtg(rec.reward, n_step))
-        p = per.setdefault(expert, {"trajectories": 0, "steps": 0, "successes": 0, "collisions": 0})
+        p = per.setdefault(expert, {"trajectories": 0, "steps": 0, "successes": 0, "collisions": 0,
+                                    "with_detours": 0, "detour_steps": 0, "collisions_with_detours": 0})
+        detours = int(rec.meta.get("perturbed_steps", 0))
+        p["with_detours"] += detours > 0
+        p["detour_steps"] += detours
+        p["collisions_with_detours"] += detours > 0 and rec.meta["outcome"] == "collision"
         p["trajectories"] += 1
         p["steps"] += rec.steps
         p["successes"] += rec.meta["outcome"] == "goal"

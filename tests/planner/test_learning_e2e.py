@@ -52,9 +52,12 @@ def test_collect_writes_records_and_a_manifest(model):
     assert rec.o_map(tuple(rec.meta["obs_shape"])).shape == (rec.steps, 100, 100, 10)
     assert rec.action.shape == (rec.steps, 9) and np.all(np.isfinite(rec.action))
     assert rec.plan_action.shape == (rec.steps, 9) and np.all(np.isfinite(rec.plan_action))
+    detour_steps = 0
     for f in trajectory_files(data):
         r = decode(f)
         assert r.perturbed.shape == (r.steps,) and r.meta["perturbed_steps"] == int(r.perturbed.sum())
+        detour_steps += int(r.perturbed.sum())
+    assert sum(p["detour_steps"] for p in manifest["per_expert"].values()) == detour_steps
     assert rec.done[-1] and not rec.done[:-1].any()
     assert manifest["bytes_per_step"] < 12_500  # bit-packed and compressed
 
