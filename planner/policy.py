@@ -22,7 +22,7 @@ from planner.card import ModelCard, load_card
 from planner.fallback import FallbackConfig, brake
 from planner.localgrid import LocalGrid
 from planner.observation import Observation
-from planner.train_data import Normalization
+from planner.train_data import Normalization, symmetries, transform_actions, transform_maps, transform_xy
 from planner.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -66,9 +66,20 @@ class DTRuntimeConfig:
     max_speed_m_s: float = field(default=1.2, metadata={"min": 0.1})
     """A plan faster than this within ``check_s`` is not returned: the experts fly 0.8 m/s, and a model driven
     outside its data ran away at 2–3 m/s (measured on dev worlds)."""
+    max_vertical_m: float = field(default=0.4, metadata={"min": 0.05})
+    """A plan that leaves the band of ± this about the goal's altitude within ``check_s`` is not
+    returned (one already outside may only come back): the map window is 1 m tall (10 cells) about the vehicle,
+    so beyond ±0.5 m nothing is known, and the clearance check is horizontal. Without it, out-of-data plans sank
+    replan by replan into the ground (dev worlds, with and without symmetric retries)."""
     dip_m: float = field(default=0.02, metadata={"min": 0.0, "max": 0.2})
     recover_s: float = field(default=0.5, metadata={"min": 0.0})
     """The next replan (2 Hz): where each accepted plan hands over, the clearance may not have shrunk."""
+    symmetric_retries: bool = True
+    """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
+    other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer
+    back; of those that pass the check, fly the one ending nearest the local target. The learned model is not
+    exactly symmetric, so the copies differ, and where "straight on" is withheld one of them may go round
+    (docs/decisions.md D23). Only rejected steps pay for it (up to 7 more encoder and DT runs)."""
 
 
 class DTPlanner:
@@ -86,11 +97,17 @@ class DTPlanner:
         self._enc = _session(self.card.path("encoder"), threads)
         self._dt = _session(self.card.path("dt"), threads)
         self._obs_shape = tuple(self.card["obs_shape"])
+        # A model trained on level flight (every expert holds altitude) saw z ≡ 0 in its target vector and its
+        # actions: both normalizers sit at their 1e-3 floor. Fed a 1 cm drift, it would see a value 10 sigma out
+        # of its data, and its z output is no control at all, so drift would persist. Such a model plans the
+        # horizontal; the vertical is an altitude hold to the goal's altitude (docs/decisions.md D23).
+        floor = 1.01e-3
+        self.planar = bool(np.all(self.norm.target_std[2::3] <= floor) and np.all(self.norm.action_scale[6:] <= floor))
         # Cards before the option existed fed past actions.
         self._context_actions = bool(self.card.data.get("context_actions", True))
         self._warned_for: float | None = None
         self.last_reject: str | None = None
-        """Why the last plan() returned None: 'non_finite', 'too_fast' or 'unsafe'."""
+        """Why the last plan() returned None: 'non_finite', 'too_fast', 'vertical' or 'unsafe'."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
         self.reset(np.zeros(3))
 
@@ -114,8 +131,13 @@ class DTPlanner:
     # -- Planner protocol --------------------------------------------------------------------------------------
     def reset(self, goal_ned_m: np.ndarray) -> None:
         self._ctx: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=self.k)
+        self._keys: deque[tuple[bytes, np.ndarray]] = deque(maxlen=self.k)
+        """Per context step: the bit-packed map and the raw target vector, for the symmetric retries."""
+        self._sym_latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
         self._last_latent: np.ndarray | None = None
+        self.last_symmetry = 0
+        """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; an unchanged map (hovering, a stale camera) reuses the last latent."""
@@ -130,32 +152,87 @@ class DTPlanner:
 
     def plan(self, obs: Observation) -> Trajectory | None:
         latent = self.encode(obs.o_map)
-        target = self.norm.target_in(obs.o_target)
+        raw = np.array(obs.o_target, dtype=float)
+        if self.planar:
+            raw[2::3] = 0.0  # as in its data
+        target = self.norm.target_in(raw)
         rtg_in = float(self.norm.rtg_in(self.rtg))
         self._ctx.append((rtg_in, latent, target, np.zeros(9, np.float32)))
+        self._keys.append((self._last_map, raw))
         pred = self._predict()
         if pred is None:
             self._ctx.pop()  # a bad output must not become context for the next step
+            self._keys.pop()
             self.last_reject = "non_finite"
             return None
         if self._context_actions:
             r, z, t, _ = self._ctx[-1]
             self._ctx[-1] = (r, z, t, pred.astype(np.float32))
-        tail = self.norm.action_out(pred).reshape(3, 3)
+        self.last_symmetry = 0
+        traj = self._trajectory(self.norm.action_out(pred), obs)
+        self.last_reject = self._check(traj, obs)
+        if self.last_reject in ("too_fast", "vertical", "unsafe") and self.cfg.symmetric_retries:
+            retry = self._symmetric_retry(obs)
+            if retry is not None:
+                self.last_reject = None
+                return retry
+        return None if self.last_reject else traj
+
+    def _trajectory(self, action: np.ndarray, obs: Observation) -> Trajectory:
+        """The plan of a raw action (9,) a3..a5 from the observation's reference state."""
+        tail = np.array(action, dtype=float).reshape(3, 3)
         head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
-        traj = Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), self.horizon_s, self.name)
+        if self.planar:  # back to the goal's altitude at rest by the end of the horizon
+            level = np.array(obs.pos_ned_m, dtype=float)
+            level[2] = obs.goal_ned_m[2]
+            tail[2] = quintic.solve_boundary(head, level, np.zeros(3), np.zeros(3), self.horizon_s)[2]
+        return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), self.horizon_s, self.name)
+
+    def _check(self, traj: Trajectory, obs: Observation) -> str | None:
+        """Why the plan may not fly ('non_finite', 'too_fast', 'vertical', 'unsafe'), or None."""
         if not traj.is_finite():
-            self.last_reject = "non_finite"
-            return None
+            return "non_finite"
         span = obs.stamp_s + np.linspace(0.0, min(self.cfg.check_s, traj.duration_s), 16)
         if np.linalg.norm(traj.sample(span, 1), axis=1).max() > self.cfg.max_speed_m_s:
-            self.last_reject = "too_fast"
-            return None
+            return "too_fast"
+        dev = np.abs(traj.sample(span)[:, 2] - obs.goal_ned_m[2])
+        if dev.max() > max(self.cfg.max_vertical_m, dev[0] + 1e-6):
+            return "vertical"
         if self.cfg.min_clearance_m > 0 and not self._clear(traj, obs):
-            self.last_reject = "unsafe"
-            return None
-        self.last_reject = None
-        return traj
+            return "unsafe"
+        return None
+
+    def _symmetric_retry(self, obs: Observation) -> Trajectory | None:
+        """The DT asked under each other plane symmetry (``symmetric_retries``): the passing plan that ends
+        nearest the local target, or None."""
+        best, best_d = None, np.inf
+        mats = symmetries()
+        n_cells = int(np.prod(self._obs_shape))
+        for i in range(1, len(mats)):
+            m = mats[i]
+            ctx = []
+            for (r, _z, _t, a), (key, raw) in zip(self._ctx, self._keys):
+                if self._context_actions:  # past actions (older cards) turn with everything else
+                    a = self.norm.action_in(transform_actions(self.norm.action_out(a)[None], m[None])[0])
+                if (i, key) not in self._sym_latents:
+                    grid = np.unpackbits(np.frombuffer(key, np.uint8), count=n_cells).reshape(self._obs_shape)
+                    x = transform_maps(grid[None].astype(np.float32), m)
+                    if len(self._sym_latents) >= 8 * self.k:
+                        self._sym_latents.clear()
+                    self._sym_latents[(i, key)] = self._enc.run(None, {"o_map": x})[0][0]
+                ctx.append((r, self._sym_latents[(i, key)], self.norm.target_in(transform_xy(raw[None], m[None])[0]),
+                            a))
+            pred = self._predict(ctx)
+            if pred is None:
+                continue
+            traj = self._trajectory(transform_actions(self.norm.action_out(pred)[None], m.T[None])[0], obs)
+            if self._check(traj, obs) is not None:
+                continue
+            d = float(np.linalg.norm(traj.sample(np.array([obs.stamp_s + traj.duration_s]))[0]
+                                     - obs.local_target_ned_m))
+            if d < best_d:
+                best, best_d, self.last_symmetry = traj, d, i
+        return best
 
     def _clear(self, traj: Trajectory, obs: Observation) -> bool:
         """Whether the plan's first ``check_s`` and the stop after them keep clear on the local map."""
@@ -174,14 +251,15 @@ class DTPlanner:
         late = dt >= self.cfg.recover_s - 1e-9
         return bool(d.min() >= d[0] - self.cfg.dip_m and np.all(d[late] >= d[0] - 1e-6))
 
-    def _predict(self) -> np.ndarray | None:
-        k, n = self.k, len(self._ctx)
+    def _predict(self, ctx: list | None = None) -> np.ndarray | None:
+        ctx = list(self._ctx) if ctx is None else ctx
+        k, n = self.k, len(ctx)
         rtg = np.zeros((1, k, 1), np.float32)
-        lat = np.zeros((1, k, len(self._ctx[0][1])), np.float32)
+        lat = np.zeros((1, k, len(ctx[0][1])), np.float32)
         tgt = np.zeros((1, k, 12), np.float32)
         act = np.zeros((1, k, 9), np.float32)
         mask = np.zeros((1, k), np.float32)
-        for i, (r, z, t, a) in enumerate(self._ctx):
+        for i, (r, z, t, a) in enumerate(ctx):
             j = k - n + i  # left padding: the newest step is always last
             rtg[0, j, 0], lat[0, j], tgt[0, j], act[0, j], mask[0, j] = r, z, t, a, 1.0
         out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})[0]

@@ -261,3 +261,86 @@ def test_plan_labels_load_and_records_without_them_are_named(model, tmp_path):
     assert load_steps(old, 2).label_ok.all()  # no detours recorded: every step is labelled
     with pytest.raises(ValueError, match="no plan_action recorded"):
         load_steps(old, 2, action_label="plan")
+
+
+def _rest_obs(o_map, pos, vel=(0.0, 0.0, 0.0), goal=(20.0, 1.0, -1.5)):
+    from planner.observation import ObservationConfig, build_observation
+
+    return build_observation(0.0, o_map, np.array([-3.9, -3.9, -1.9]), np.asarray(pos, float),
+                             np.asarray(vel, float), np.zeros(3), np.asarray(goal, float), ObservationConfig())
+
+
+def test_level_flight_model_plans_the_horizontal_and_holds_the_goal_altitude(model):
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    _, _, out = model
+    p = DTPlanner(out, cfg=DTRuntimeConfig(max_speed_m_s=100.0, max_vertical_m=5.0, symmetric_retries=False))
+    assert p.planar  # every expert holds altitude: z is at the normalizers' floor in the card
+    empty = np.zeros(ObservationConfig().shape, np.uint8)
+    level = p.plan(_rest_obs(empty, (1.0, 1.0, -1.5)))
+    p.reset(np.zeros(3))
+    drifted = p.plan(_rest_obs(empty, (1.0, 1.0, -1.8), vel=(0.0, 0.0, 0.3)))  # 0.3 m low and sinking
+    t = np.linspace(0.0, 2.0, 9)
+    # the vertical drift does not reach the network (300 sigma if it did): the same horizontal plan, but for the
+    # local target's slightly longer horizontal reach from 0.3 m lower
+    np.testing.assert_allclose(drifted.sample(t)[:, :2], level.sample(t)[:, :2], atol=2e-3)
+    np.testing.assert_allclose(drifted.sample(np.array([2.0]))[0, 2], -1.5, atol=1e-9)  # back at altitude
+    np.testing.assert_allclose(drifted.sample(np.array([2.0]), 1)[0, 2], 0.0, atol=1e-9)  # and level
+
+
+def test_plan_leaving_the_altitude_band_is_not_returned(model):
+    from planner import quintic
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner
+    from planner.trajectory import Trajectory
+
+    _, _, out = model
+    p = DTPlanner(out)
+    empty = np.zeros(ObservationConfig().shape, np.uint8)
+
+    def moving(pos, v):
+        head = quintic.head_from_state(np.asarray(pos, float), np.array(v, float), np.zeros(3))
+        return Trajectory.single(0.0, quintic.from_head_tail(head, np.zeros((3, 3))), 2.0)
+
+    obs = _rest_obs(empty, (1.0, 1.0, -1.5))
+    assert p._check(moving((1.0, 1.0, -1.5), (0.5, 0.0, 0.0)), obs) is None
+    assert p._check(moving((1.0, 1.0, -1.5), (0.5, 0.0, 0.4)), obs) == "vertical"  # 0.6 m down in 1.5 s
+    off = _rest_obs(empty, (1.0, 1.0, -2.1))  # 0.6 m above the goal's altitude: may only come back
+    assert p._check(moving((1.0, 1.0, -2.1), (0.0, 0.0, 0.2)), off) is None
+    assert p._check(moving((1.0, 1.0, -2.1), (0.0, 0.0, -0.1)), off) == "vertical"
+
+
+class _Ahead:
+    """An ONNX session stand-in that always plans 1 m straight ahead along +x of whatever frame it is asked in."""
+
+    def __init__(self, norm):
+        from planner import quintic
+
+        head = quintic.head_from_state(np.zeros(3), np.zeros(3), np.zeros(3))
+        tail = quintic.solve_boundary(head, np.array([1.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), 2.0)
+        self.action = norm.action_in(tail.reshape(-1))
+
+    def run(self, _names, feeds):
+        return [np.broadcast_to(self.action, feeds["action"].shape).astype(np.float32)]
+
+
+def test_withheld_plan_is_replaced_by_a_symmetric_copy_that_passes(model):
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    _, _, out = model
+    o_map = np.zeros(ObservationConfig().shape, np.uint8)
+    o_map[56:60, :, :] = 1  # a wall 0.5-0.9 m north (+x) of the vehicle, the goal beyond it
+    obs = _rest_obs(o_map, (1.05, 1.05, -1.5))
+    off = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False))
+    off._dt = _Ahead(off.norm)
+    assert off.plan(obs) is None and off.last_reject == "unsafe"  # straight on, into the wall
+    p = DTPlanner(out)
+    p._dt = _Ahead(p.norm)
+    plan = p.plan(obs)
+    assert plan is not None and p.last_reject is None and p.last_symmetry != 0
+    end = plan.sample(np.array([2.0]))[0] - obs.pos_ned_m
+    # of the copies that pass (back off, or along the wall either way) the one ending nearest the target
+    np.testing.assert_allclose(np.abs(end[:2]), [0.0, 1.0], atol=1e-6)
+    assert len(p._ctx) == 1 and p._ctx[-1][1] is p._last_latent  # the context keeps the DT's own frame
