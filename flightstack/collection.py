@@ -25,11 +25,11 @@ from flightstack.planners import PlannersConfig, make_planner, make_sensing
 from flightstack.settings import SimConfig
 from planner.collect import (
     CollectConfig,
+    Perturbed,
     TrajectoryJob,
     draw_endpoints,
     draw_style,
     fit_actions,
-    Perturbed,
     fit_plan_actions,
     perturb_rng,
     perturbs,
@@ -79,9 +79,10 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
             "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
             "horizon_s": cfg.horizon_s, "style": style, "perturbed_steps": int(perturbed.sum())}
     executed = fit_actions(steps, [Trajectory.hold(0.0, world.start), *(p for p in flown if p is not None)], cfg)
+    plan_actions = fit_plan_actions(steps, planner.expert_plans, executed, cfg, perturbed)
     rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), executed,
                            np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
-                           np.stack([o.pos_ned_m for o in steps]), fit_plan_actions(steps, planner.expert_plans, executed, cfg, perturbed), perturbed)
+                           np.stack([o.pos_ned_m for o in steps]), plan_actions, perturbed)
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
                                    "wall_s": log.wall_s}
 

@@ -4,7 +4,7 @@ import numpy as np
 
 from planner.collect import CollectConfig, Perturbed, straight_plan
 from planner.observation import ObservationConfig, build_observation
-from planner.train_data import StepData, label_mask, window_inputs, Normalization
+from planner.train_data import Normalization, StepData, label_mask, window_inputs
 from planner.trajectory import Trajectory
 
 OCFG = ObservationConfig()
