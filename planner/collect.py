@@ -114,8 +114,9 @@ class Perturbed:
         self.last_reject = getattr(self.inner, "last_reject", None)
         detour = None
         if self.active:
-            cand = straight_plan(obs, self.cfg.horizon_s)
-            if self._left == 0 and self._gap <= 0 and self.rng.random() < self.cfg.perturb_start_p:
+            start = self._left == 0 and self._gap <= 0 and self.rng.random() < self.cfg.perturb_start_p
+            cand = straight_plan(obs, self.cfg.horizon_s) if start or self._left > 0 else None
+            if start:
                 ts = obs.stamp_s + np.linspace(0.0, cand.duration_s, 21)
                 if self.clearance(cand.sample(ts)).min() < self.cfg.perturb_near_m:
                     lo, hi = self.cfg.perturb_steps

@@ -130,9 +130,9 @@ class DTPlanner:
 
     # -- Planner protocol --------------------------------------------------------------------------------------
     def reset(self, goal_ned_m: np.ndarray) -> None:
-        self._ctx: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=self.k)
-        self._keys: deque[tuple[bytes, np.ndarray]] = deque(maxlen=self.k)
-        """Per context step: the bit-packed map and the raw target vector, for the symmetric retries."""
+        self._ctx: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray, bytes, np.ndarray]] = deque(maxlen=self.k)
+        """Per step: the DT inputs (RTG, latent, normalized target, action), then the bit-packed map and the raw
+        target vector, from which the symmetric retries build their copies."""
         self._sym_latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
         self._last_latent: np.ndarray | None = None
@@ -157,17 +157,15 @@ class DTPlanner:
             raw[2::3] = 0.0  # as in its data
         target = self.norm.target_in(raw)
         rtg_in = float(self.norm.rtg_in(self.rtg))
-        self._ctx.append((rtg_in, latent, target, np.zeros(9, np.float32)))
-        self._keys.append((self._last_map, raw))
+        self._ctx.append((rtg_in, latent, target, np.zeros(9, np.float32), self._last_map, raw))
         pred = self._predict()
         if pred is None:
             self._ctx.pop()  # a bad output must not become context for the next step
-            self._keys.pop()
             self.last_reject = "non_finite"
             return None
         if self._context_actions:
-            r, z, t, _ = self._ctx[-1]
-            self._ctx[-1] = (r, z, t, pred.astype(np.float32))
+            r, z, t, _, key, raw = self._ctx[-1]
+            self._ctx[-1] = (r, z, t, pred.astype(np.float32), key, raw)
         self.last_symmetry = 0
         traj = self._trajectory(self.norm.action_out(pred), obs)
         self.last_reject = self._check(traj, obs)
@@ -211,7 +209,7 @@ class DTPlanner:
         for i in range(1, len(mats)):
             m = mats[i]
             ctx = []
-            for (r, _z, _t, a), (key, raw) in zip(self._ctx, self._keys):
+            for r, _z, _t, a, key, raw in self._ctx:
                 if self._context_actions:  # past actions (older cards) turn with everything else
                     a = self.norm.action_in(transform_actions(self.norm.action_out(a)[None], m[None])[0])
                 if (i, key) not in self._sym_latents:
@@ -259,7 +257,7 @@ class DTPlanner:
         tgt = np.zeros((1, k, 12), np.float32)
         act = np.zeros((1, k, 9), np.float32)
         mask = np.zeros((1, k), np.float32)
-        for i, (r, z, t, a) in enumerate(ctx):
+        for i, (r, z, t, a, *_) in enumerate(ctx):
             j = k - n + i  # left padding: the newest step is always last
             rtg[0, j, 0], lat[0, j], tgt[0, j], act[0, j], mask[0, j] = r, z, t, a, 1.0
         out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})[0]
