@@ -53,7 +53,8 @@ def bench_planners(steps: int = 60, seed: int = 1000) -> dict[str, Any]:
 
 def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any]:
     """``dt_step_ms``: one DT plan step (encoder + DT + quintic) in onnxruntime on one thread, median over the
-    observations of a real flight; ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread)."""
+    observations of a real flight; ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread);
+    ``symmetric_retry_ms``: what a withheld plan step adds (the DT asked under the 7 other symmetries, D23)."""
     _single_thread()
     import time
 
@@ -74,9 +75,17 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
         planner.plan(obs)
         ms.append((time.perf_counter() - t1) * 1e3)
         enc_ms.append((t1 - t0) * 1e3)
+    retry_ms = []
+    for obs in observations[:10]:  # what a withheld step adds when the DT is asked under the 7 other symmetries
+        planner.plan(obs)
+        planner._sym_latents.clear()  # a new map each step onboard, as above
+        t0 = time.perf_counter()
+        planner._symmetric_retry(obs)
+        retry_ms.append((time.perf_counter() - t0) * 1e3)
     out = {"model": str(model_dir), "steps": len(ms), "dt_step_ms": round(float(np.median(ms)), 3),
            "dt_step_p95_ms": round(float(np.percentile(ms, 95)), 3),
-           "encoder_ms": round(float(np.median(enc_ms)), 3)}
+           "encoder_ms": round(float(np.median(enc_ms)), 3),
+           "symmetric_retry_ms": round(float(np.median(retry_ms)), 3)}
     out.update(_torch_step(model_dir, planner, observations))
     return out
 
