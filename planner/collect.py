@@ -77,14 +77,24 @@ class TrajectoryJob:
         return f"{self.index:06d}-{self.suite}-{self.world_seed}-{self.expert}"
 
 
+def fit_times(horizon_s: float, samples: int) -> np.ndarray:
+    """Times after a step (s) at which its action is fitted: ``samples`` up to the horizon."""
+    return np.linspace(horizon_s / samples, horizon_s, samples)
+
+
+def fitted(obs: Observation, taus: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(head, tail), each (3, 3): the quintic from the step's reference state that best fits ``points`` (n, 3)
+    at ``obs.stamp_s + taus``."""
+    head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
+    return head, quintic.fit_tail(head, taus, points)
+
+
 def straight_plan(obs: Observation, horizon_s: float, samples: int = 20) -> Trajectory:
     """The quintic from the observation's reference state that best fits flying straight at the local target
     at the target speed: what a planner blind to obstacles would fly."""
-    taus = np.linspace(horizon_s / samples, horizon_s, samples)
-    head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
-    line = obs.pos_ned_m + taus[:, None] * obs.target_vel_ned_m_s
-    return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, quintic.fit_tail(head, taus, line)),
-                             horizon_s, "perturb")
+    taus = fit_times(horizon_s, samples)
+    head, tail = fitted(obs, taus, obs.pos_ned_m + taus[:, None] * obs.target_vel_ned_m_s)
+    return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), horizon_s, "perturb")
 
 
 class Perturbed:
@@ -216,24 +226,21 @@ def fit_plan_actions(steps: list[Observation], own: list[Trajectory | None], exe
     expert saw then, unlike the executed reference, which also holds its next replans. Where it made no plan
     (the fallback flew) the executed fit ``executed`` stands in, unless ``flown_other`` marks that something else
     flew there (an injected detour): then the row is NaN, no label."""
-    taus = np.linspace(cfg.horizon_s / cfg.fit_samples, cfg.horizon_s, cfg.fit_samples)
+    taus = fit_times(cfg.horizon_s, cfg.fit_samples)
     actions = np.array(executed, dtype=float, copy=True)
     for i, (obs, plan) in enumerate(zip(steps, own)):
         if plan is None:
             if flown_other is not None and flown_other[i]:
                 actions[i] = np.nan
             continue
-        head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
-        actions[i] = quintic.fit_tail(head, taus, plan.sample(obs.stamp_s + taus)).reshape(-1)
+        actions[i] = fitted(obs, taus, plan.sample(obs.stamp_s + taus))[1].reshape(-1)
     return actions
 
 
 def fit_actions(steps: list[Observation], plans: list[Trajectory], cfg: CollectConfig) -> np.ndarray:
     """(T, 9) action per step: a3..a5 fitted to the executed reference over the horizon."""
-    taus = np.linspace(cfg.horizon_s / cfg.fit_samples, cfg.horizon_s, cfg.fit_samples)
+    taus = fit_times(cfg.horizon_s, cfg.fit_samples)
     actions = np.empty((len(steps), 9))
     for i, obs in enumerate(steps):
-        head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
-        tail = quintic.fit_tail(head, taus, executed_reference(plans, obs.stamp_s + taus))
-        actions[i] = tail.reshape(-1)
+        actions[i] = fitted(obs, taus, executed_reference(plans, obs.stamp_s + taus))[1].reshape(-1)
     return actions

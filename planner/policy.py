@@ -136,6 +136,8 @@ class DTPlanner:
         self._sym_latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
         self._last_latent: np.ndarray | None = None
+        self._grid_obs: Observation | None = None
+        self._grid_cached: LocalGrid | None = None
         self.last_symmetry = 0
         """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
 
@@ -232,6 +234,12 @@ class DTPlanner:
                 best, best_d, self.last_symmetry = traj, d, i
         return best
 
+    def _grid(self, obs: Observation) -> LocalGrid:
+        """The observation's clearance grid, built once however many plans (retries) are checked against it."""
+        if self._grid_obs is not obs:
+            self._grid_obs, self._grid_cached = obs, LocalGrid.from_observation(obs)
+        return self._grid_cached
+
     def _clear(self, traj: Trajectory, obs: Observation) -> bool:
         """Whether the plan's first ``check_s`` and the stop after them keep clear on the local map."""
         span = min(self.cfg.check_s, traj.duration_s)
@@ -241,7 +249,7 @@ class DTPlanner:
         dt_stop = np.linspace(0.0, stop.duration_s, 9)[1:]
         pts = np.vstack([traj.sample(obs.stamp_s + dt), stop.sample(stop.stamp_s + dt_stop)])
         dt = np.concatenate([dt, span + dt_stop])
-        d = LocalGrid.from_observation(obs).distance(pts[:, :2])
+        d = self._grid(obs).distance(pts[:, :2])
         if d[0] <= 0.0:  # the map puts the vehicle inside an obstacle: no plan from here is known to be safe
             return False
         if d.min() >= self.cfg.min_clearance_m:
