@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from planner import quintic
+from planner.fallback import FallbackConfig, brake
 from planner.observation import Observation
 from planner.trajectory import Trajectory
 
@@ -62,6 +63,11 @@ class CollectConfig:
     """A straight plan flies only while it keeps this far from every obstacle (true world) over its first
     ``perturb_check_s``: the detours bring the vehicle close, not into a collision."""
     perturb_check_s: float = field(default=1.0, metadata={"min": 0.1})
+    perturb_stop: bool = True
+    """Check the stop after ``perturb_check_s`` too (the fallback's brake from the detour's state there): a
+    detour must leave the vehicle able to stop clear, as the DT's own plan check demands of its plans. Without
+    it, 43 % of the trajectories with detours collided, most 1–1.5 s after the last detour step, the expert's
+    plan starting too close and too fast to turn (dt-v3; docs/decisions.md D24)."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +101,17 @@ def straight_plan(obs: Observation, horizon_s: float, samples: int = 20) -> Traj
     taus = fit_times(horizon_s, samples)
     head, tail = fitted(obs, taus, obs.pos_ned_m + taus[:, None] * obs.target_vel_ned_m_s)
     return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), horizon_s, "perturb")
+
+
+def detour_check_points(plan: Trajectory, stamp_s: float, cfg: CollectConfig) -> np.ndarray:
+    """Points (n, 3) a detour must keep ``perturb_clearance_m`` from: its first ``perturb_check_s`` and, with
+    ``perturb_stop``, the brake to rest from there."""
+    span = min(cfg.perturb_check_s, plan.duration_s)
+    pts = plan.sample(stamp_s + np.linspace(0.0, span, 11))
+    if not cfg.perturb_stop:
+        return pts
+    stop = brake(stamp_s + span, *plan.state(stamp_s + span), FallbackConfig())
+    return np.vstack([pts, stop.sample(stop.stamp_s + np.linspace(0.0, stop.duration_s, 7)[1:])])
 
 
 class Perturbed:
@@ -132,8 +149,8 @@ class Perturbed:
                     lo, hi = self.cfg.perturb_steps
                     self._left = int(self.rng.integers(lo, hi + 1))
             if self._left > 0:
-                ts = obs.stamp_s + np.linspace(0.0, min(self.cfg.perturb_check_s, cand.duration_s), 11)
-                if self.clearance(cand.sample(ts)).min() >= self.cfg.perturb_clearance_m:
+                clear = self.clearance(detour_check_points(cand, obs.stamp_s, self.cfg)).min()
+                if clear >= self.cfg.perturb_clearance_m:
                     detour = cand
                     self._left -= 1
                 else:

@@ -64,8 +64,13 @@ class TrainConfig:
     n_step: int | None = field(default=2, metadata={"min": 1})
     """N of the N-step RTG; null = whole-episode return-to-go (the ablation's 'w/o N-step')."""
     val_fraction: float = field(default=0.15, metadata={"min": 0.0, "max": 0.9})
-    outcomes: tuple[str, ...] = ("goal",)
-    """Expert flights trained on, by outcome: collided or timed-out flights are not expert behaviour."""
+    outcomes: tuple[str, ...] = ("goal", "collision")
+    """Expert flights trained on, by outcome: a timed-out flight is not expert behaviour; a collided one is,
+    up to ``collision_cut_s`` before the collision (D24)."""
+    collision_cut_s: float = field(default=4.0, metadata={"min": 0.0})
+    """A collided flight's last this-many seconds are left out: the steps that led into the collision (with
+    the 2 s action horizon, their labels end 2 s before it). Most collisions in the detour data came 1–1.5 s
+    after a detour, and the recoveries before it are the data D22 was for."""
     augment: bool = True
     """Train on all 8 rotations and reflections of each step (planner/train_data.symmetries)."""
     context_actions: bool = False
@@ -290,7 +295,8 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
     t0 = time.perf_counter()
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
-    data = load_steps(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label)
+    data = load_steps(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label,
+                      cfg.collision_cut_s)
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")

@@ -86,11 +86,23 @@ def label_mask(stamp_s: np.ndarray, perturbed: np.ndarray | None, action: np.nda
     return ok & (nxt > stamps + horizon_s + 1e-6)
 
 
+def kept_steps(stamp_s: np.ndarray, outcome: str, collision_cut_s: float) -> int:
+    """How many leading steps of a flight are trained on: all of one that reached the goal; of one that
+    collided, those at least ``collision_cut_s`` before its last step (what led into the collision is not
+    expert behaviour, what came before it is)."""
+    if outcome != "collision":
+        return len(stamp_s)
+    return int(np.searchsorted(stamp_s, stamp_s[-1] - collision_cut_s, side="right"))
+
+
 def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",),
-               reward_timing: str = "next", action_label: str = "executed") -> StepData:
-    """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (an expert flight
-    that collided or timed out is not expert behaviour); ``n_step`` None = whole-episode RTG; ``action_label``
-    ``executed`` (the fit to the executed reference) or ``plan`` (the fit to the expert's own plan)."""
+               reward_timing: str = "next", action_label: str = "executed", collision_cut_s: float = 4.0,
+               min_steps: int = 4) -> StepData:
+    """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (a flight that
+    timed out is not expert behaviour; one that collided is trained on up to ``collision_cut_s`` before its
+    collision, see :func:`kept_steps`, if ``min_steps`` remain); ``n_step`` None = whole-episode RTG;
+    ``action_label`` ``executed`` (the fit to the executed reference) or ``plan`` (the fit to the expert's own
+    plan)."""
     if action_label not in ("executed", "plan"):
         raise ValueError(f"action_label must be 'executed' or 'plan', got {action_label!r}")
     manifest = load_manifest(root)
@@ -102,26 +114,34 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     keys, experts = [], []
     offset = 0
     shape = horizon = None
-    for t, entry in enumerate(files):
+    t = 0
+    for entry in files:
         rec = decode(root / entry["file"])
+        n = kept_steps(rec.stamp_s, entry["outcome"], collision_cut_s)
+        if entry["outcome"] != "goal" and n < min_steps:
+            continue
         shape = tuple(rec.meta["obs_shape"])
         horizon = float(rec.meta["horizon_s"])
-        parts["bits"].append(rec.o_map_bits)
-        parts["target"].append(rec.o_target)
+        parts["bits"].append(rec.o_map_bits[:n])
+        parts["target"].append(rec.o_target[:n])
         if action_label == "plan" and rec.plan_action is None:
             raise ValueError(f"{root / entry['file']}: no plan_action recorded (collected before it was); "
                              "recollect, or train with action_label: executed")
-        action = np.asarray(rec.plan_action if action_label == "plan" else rec.action, dtype=np.float32)
-        ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon, action_label)
+        action = np.asarray(rec.plan_action if action_label == "plan" else rec.action, dtype=np.float32)[:n]
+        perturbed = None if rec.perturbed is None else rec.perturbed[:n]
+        ok = label_mask(rec.stamp_s[:n], perturbed, action, horizon, action_label)
         parts["action"].append(np.where(ok[:, None], action, 0.0))
         parts["ok"].append(ok)
-        parts["reward"].append(rec.reward)
-        parts["rtg"].append(n_step_rtg(step_rewards(rec.reward, reward_timing), n_step))
-        parts["start"].append(np.full(rec.steps, offset))
-        parts["traj"].append(np.full(rec.steps, t))
+        parts["reward"].append(rec.reward[:n])
+        parts["rtg"].append(n_step_rtg(step_rewards(rec.reward[:n], reward_timing), n_step))
+        parts["start"].append(np.full(n, offset))
+        parts["traj"].append(np.full(n, t))
         keys.append(f"{rec.meta['suite']}-{rec.meta['world_seed']}")
         experts.append(rec.meta["expert"])
-        offset += rec.steps
+        offset += n
+        t += 1
+    if t == 0:
+        raise ValueError(f"{root}: no trajectory with outcome in {list(outcomes)} has {min_steps} steps to train on")
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     return StepData(cat["bits"], cat["target"].astype(np.float32), cat["action"].astype(np.float32),
                     cat["reward"].astype(np.float32), cat["rtg"].astype(np.float32), cat["start"], cat["traj"],

@@ -263,6 +263,38 @@ def test_plan_labels_load_and_records_without_them_are_named(model, tmp_path):
         load_steps(old, 2, action_label="plan")
 
 
+def test_collided_flights_train_on_what_came_before_the_collision(model, tmp_path):
+    import dataclasses
+
+    from planner.dataset import build_manifest, encode
+    from planner.train_data import kept_steps, load_steps
+
+    stamps = 0.5 * np.arange(21)  # 10 s
+    assert kept_steps(stamps, "goal", 4.0) == 21
+    assert kept_steps(stamps, "collision", 4.0) == 13  # up to 6.0 s
+    assert kept_steps(stamps, "collision", 0.0) == 21
+    _, data, _ = model
+    files = trajectory_files(data)
+    crashed = tmp_path / "crashed"
+    (crashed / "trajectories").mkdir(parents=True)
+    for i, f in enumerate(files):  # every other flight marked as one that collided at its end
+        rec = decode(f)
+        if i % 2:
+            rec = dataclasses.replace(rec, meta={**rec.meta, "outcome": "collision"})
+        (crashed / "trajectories" / f.name).write_bytes(encode(rec))
+    build_manifest(crashed, json.loads((data / "collect.json").read_text()))
+    lengths = [decode(f).steps for f in files]
+    goal_steps = sum(n for i, n in enumerate(lengths) if i % 2 == 0)
+    assert load_steps(crashed, 2).n_steps == goal_steps  # goal only: the default of load_steps
+    both = load_steps(crashed, 2, ("goal", "collision"), collision_cut_s=1.0)
+    assert both.n_steps == goal_steps + sum(n - 2 for i, n in enumerate(lengths) if i % 2 and n - 2 >= 4)
+    assert load_steps(crashed, 2, ("goal", "collision"), collision_cut_s=0.0).n_steps == sum(lengths)
+    starts = np.unique(both.traj_start)
+    np.testing.assert_array_equal(both.traj_start[starts], starts)  # each flight's steps stay together
+    with pytest.raises(ValueError, match="has 4 steps to train on"):
+        load_steps(crashed, 2, ("collision",), collision_cut_s=1e4)
+
+
 def _rest_obs(o_map, pos, vel=(0.0, 0.0, 0.0), goal=(20.0, 1.0, -1.5)):
     from planner.observation import ObservationConfig, build_observation
 

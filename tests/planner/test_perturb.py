@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from planner.collect import CollectConfig, Perturbed, straight_plan
+from planner.collect import CollectConfig, Perturbed, detour_check_points, straight_plan
 from planner.observation import ObservationConfig, build_observation
 from planner.train_data import Normalization, StepData, label_mask, window_inputs
 from planner.trajectory import Trajectory
@@ -100,3 +100,20 @@ def test_unlabelled_steps_weigh_nothing_in_the_dt_loss_but_stay_in_the_context()
     *_, mask, _act, weight = window_inputs(data, np.zeros((1, s, 4), np.float32), norm, np.array([7]), 6)
     np.testing.assert_array_equal(mask[0], np.ones(6))  # steps 2..7 all in the context
     np.testing.assert_array_equal(weight[0], [1, 1, 0, 0, 1, 1])
+
+
+def test_a_detour_must_leave_room_to_stop_clear():
+    obs = _obs(0.0, (0.0, 0.0, -1.5), (0.8, 0.0, 0.0))
+    plan = straight_plan(obs, 2.0)
+    u = obs.target_vel_ned_m_s / np.linalg.norm(obs.target_vel_ned_m_s)
+    plain_cfg, stop_cfg = CollectConfig(perturb_stop=False), CollectConfig(perturb_stop=True)
+    reach = [float(((detour_check_points(plan, 0.0, c) - obs.pos_ned_m) @ u).max()) for c in (plain_cfg, stop_cfg)]
+    assert reach[1] > reach[0] + 0.3  # braking from ~0.8 m/s at 1.5 m/s^2 runs on ~0.4 m
+    wall = reach[0] + 0.5  # a wall across the way: 0.5 m clear of the plan's first second, not of the stop
+    flown = []
+    for cfg in (plain_cfg, stop_cfg):
+        cfg = CollectConfig(perturb_stop=cfg.perturb_stop, perturb_start_p=1.0, perturb_gap_steps=0)
+        p = Perturbed(_Expert(), lambda pts: wall - (pts - obs.pos_ned_m) @ u, cfg, np.random.default_rng(0))
+        p.reset(GOAL)
+        flown.append(p.plan(obs).planner)
+    assert flown == ["perturb", "expert"]
