@@ -36,4 +36,5 @@ dt:                         # the DT planner's runtime (the model itself is desc
   max_speed_m_s: 1.2        # a plan faster than this is not returned (the experts fly 0.8 m/s)
   min_clearance_m: 0.3      # ...and not returned if it comes closer than this (the fallback flies); 0 = off
   max_vertical_m: 0.4       # nor if it leaves +-0.4 m about the goal's altitude (the map window is 1 m tall)
-  symmetric_retries: true   # a withheld plan: ask the DT again under the 7 other plane symmetries (D23)
+  restart_withheld: true    # a withheld plan: restart the context from the newest step and ask again (D25)...
+  symmetric_retries: true   # ...then ask under the 7 other plane symmetries (D23)

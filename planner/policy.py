@@ -74,6 +74,11 @@ class DTRuntimeConfig:
     dip_m: float = field(default=0.02, metadata={"min": 0.0, "max": 0.2})
     recover_s: float = field(default=0.5, metadata={"min": 0.0})
     """The next replan (2 Hz): where each accepted plan hands over, the clearance may not have shrunk."""
+    restart_withheld: bool = True
+    """When the plan is withheld, the context restarts from the newest step and the DT is asked again at once
+    (the symmetric retries, if needed, then see that one-step context). Stopped in front of an obstacle, the
+    context fills with one repeated state, a history no expert flight holds, and the DT's answer repeats with
+    it; a vehicle at rest with a one-step context is how every training flight began (docs/decisions.md D25)."""
     symmetric_retries: bool = True
     """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
     other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer
@@ -140,6 +145,8 @@ class DTPlanner:
         self._grid_cached: LocalGrid | None = None
         self.last_symmetry = 0
         """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
+        self.last_restart = False
+        """Whether the last plan came after a context restart (``restart_withheld``)."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; an unchanged map (hovering, a stale camera) reuses the last latent."""
@@ -168,11 +175,13 @@ class DTPlanner:
         if self._context_actions:
             r, z, t, _, key, raw = self._ctx[-1]
             self._ctx[-1] = (r, z, t, pred.astype(np.float32), key, raw)
-        self.last_symmetry = 0
+        self.last_symmetry, self.last_restart = 0, False
         traj = self._trajectory(self.norm.action_out(pred), obs)
         self.last_reject = self._check(traj, obs)
-        if self.last_reject in ("too_fast", "vertical", "unsafe") and self.cfg.symmetric_retries:
-            retry = self._symmetric_retry(obs)
+        if self.last_reject in ("too_fast", "vertical", "unsafe"):
+            retry = self._restart(obs) if self.cfg.restart_withheld and len(self._ctx) > 1 else None
+            if retry is None and self.cfg.symmetric_retries:
+                retry = self._symmetric_retry(obs)
             if retry is not None:
                 self.last_reject = None
                 return retry
@@ -201,6 +210,21 @@ class DTPlanner:
         if self.cfg.min_clearance_m > 0 and not self._clear(traj, obs):
             return "unsafe"
         return None
+
+    def _restart(self, obs: Observation) -> Trajectory | None:
+        """``restart_withheld``: the context cut to its newest step, and the DT's plan from it if that passes."""
+        newest = self._ctx[-1]
+        self._ctx.clear()
+        self._ctx.append(newest)
+        self.last_restart = True
+        pred = self._predict()
+        if pred is None:
+            return None
+        if self._context_actions:
+            r, z, t, _, key, raw = newest
+            self._ctx[-1] = (r, z, t, pred.astype(np.float32), key, raw)
+        traj = self._trajectory(self.norm.action_out(pred), obs)
+        return traj if self._check(traj, obs) is None else None
 
     def _symmetric_retry(self, obs: Observation) -> Trajectory | None:
         """The DT asked under each other plane symmetry (``symmetric_retries``): the passing plan that ends

@@ -357,6 +357,49 @@ class _Ahead:
         return [np.broadcast_to(self.action, feeds["action"].shape).astype(np.float32)]
 
 
+class _Habit(_Ahead):
+    """A stand-in that plans straight ahead while it has a history, and along +y from a one-step context."""
+
+    def __init__(self, norm):
+        from planner import quintic
+
+        super().__init__(norm)
+        head = quintic.head_from_state(np.zeros(3), np.zeros(3), np.zeros(3))
+        tail = quintic.solve_boundary(head, np.array([0.0, 1.0, 0.0]), np.zeros(3), np.zeros(3), 2.0)
+        self.fresh = norm.action_in(tail.reshape(-1))
+        self.calls = []
+
+    def run(self, _names, feeds):
+        n = int(feeds["mask"].sum())
+        self.calls.append(n)
+        return [np.broadcast_to(self.fresh if n == 1 else self.action, feeds["action"].shape).astype(np.float32)]
+
+
+def test_withheld_plan_restarts_the_context_and_asks_again(model):
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    _, _, out = model
+    open_map = np.zeros(ObservationConfig().shape, np.uint8)
+    walled = open_map.copy()
+    walled[56:60, :, :] = 1  # a wall 0.5-0.9 m north (+x), the goal beyond it
+    results = {}
+    for restart in (False, True):
+        p = DTPlanner(out, cfg=DTRuntimeConfig(restart_withheld=restart, symmetric_retries=False))
+        p._dt = _Habit(p.norm)
+        for _ in range(3):  # open space first: three steps of history, each flown straight on
+            assert p.plan(_rest_obs(open_map, (1.05, 1.05, -1.5))) is not None
+        results[restart] = p.plan(_rest_obs(walled, (1.05, 1.05, -1.5))), p
+    withheld, off = results[False]
+    assert withheld is None and off.last_reject == "unsafe" and len(off._ctx) == 4
+    plan, p = results[True]
+    assert plan is not None and p.last_restart and p.last_reject is None
+    assert p._dt.calls[-2:] == [4, 1]  # the full history was withheld; from the newest step alone it passes
+    end = plan.sample(np.array([2.0]))[0] - np.array([1.05, 1.05, -1.5])
+    np.testing.assert_allclose(end[:2], [0.0, 1.0], atol=1e-6)  # along the wall
+    assert len(p._ctx) == 1  # and the context goes on from there
+
+
 def test_withheld_plan_is_replaced_by_a_symmetric_copy_that_passes(model):
     from planner.observation import ObservationConfig
     from planner.policy import DTPlanner, DTRuntimeConfig
