@@ -54,19 +54,22 @@ def bench_planners(steps: int = 60, seed: int = 1000) -> dict[str, Any]:
 def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any]:
     """``dt_step_ms``: one DT plan step (encoder + DT + quintic) in onnxruntime on one thread, median over the
     observations of a real flight; ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread);
-    ``symmetric_retry_ms``: what a withheld plan step adds (the DT asked under the 7 other symmetries, D23)."""
+    ``withheld_step_ms``: a whole plan step whose plan is withheld after a full context of accepted ones: the
+    plan, the restart from the newest step (D25) and the 7 symmetric copies (D23), all checked and withheld."""
     _single_thread()
+    import dataclasses
     import time
 
     from flightstack.settings import load_sim_config
     from planner.policy import DTPlanner
 
     sim = load_sim_config()
-    observations = _observations(sim, max(steps, 10), seed)
     planner = DTPlanner(model_dir)  # the runtime defaults: one thread, the map check included
+    n = max(steps, 10)
+    observations = _observations(sim, max(n, planner.k + 10), seed)
     planner.reset(observations[0].goal_ned_m)
     ms, enc_ms = [], []
-    for obs in observations:
+    for obs in observations[:n]:
         planner._last_map = None  # every step is a new camera map onboard: no latent reuse in the figure
         t0 = time.perf_counter()
         planner.encode(obs.o_map)
@@ -75,18 +78,25 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
         planner.plan(obs)
         ms.append((time.perf_counter() - t1) * 1e3)
         enc_ms.append((t1 - t0) * 1e3)
-    retry_ms = []
-    for obs in observations[:10]:  # what a withheld step adds when the DT is asked under the 7 other symmetries
-        planner.plan(obs)
+    withheld_ms = []
+    normal, strict = planner.cfg, dataclasses.replace(planner.cfg, max_speed_m_s=0.1)
+    for i in range(planner.k, planner.k + 10):  # a withheld step after a full context of accepted ones
+        planner.cfg = normal
+        planner.reset(observations[0].goal_ned_m)
+        for obs in observations[i - planner.k + 1:i]:
+            planner.plan(obs)
+        planner.cfg = strict  # every plan too fast for it: the plan, the restart and all 7 copies withheld
+        planner._last_map = None
         planner._sym_latents.clear()  # a new map each step onboard, as above
         t0 = time.perf_counter()
-        planner._symmetric_retry(obs)
-        retry_ms.append((time.perf_counter() - t0) * 1e3)
+        assert planner.plan(observations[i]) is None
+        withheld_ms.append((time.perf_counter() - t0) * 1e3)
+    planner.cfg = normal
     out = {"model": str(model_dir), "steps": len(ms), "dt_step_ms": round(float(np.median(ms)), 3),
            "dt_step_p95_ms": round(float(np.percentile(ms, 95)), 3),
            "encoder_ms": round(float(np.median(enc_ms)), 3),
-           "symmetric_retry_ms": round(float(np.median(retry_ms)), 3)}
-    out.update(_torch_step(model_dir, planner, observations))
+           "withheld_step_ms": round(float(np.median(withheld_ms)), 3)}
+    out.update(_torch_step(model_dir, planner, observations[:n]))
     return out
 
 

@@ -62,6 +62,8 @@ class Observation:
     goal_ned_m: np.ndarray
     local_target_ned_m: np.ndarray
     target_vel_ned_m_s: np.ndarray
+    yaw_rad: float | None = None
+    """The vehicle's heading (the forward camera's), from north toward east; None where not known."""
 
     @property
     def o_target(self) -> np.ndarray:
@@ -72,7 +74,7 @@ class Observation:
 
 def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                       vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray, goal_ned_m: np.ndarray,
-                      cfg: ObservationConfig) -> Observation:
+                      cfg: ObservationConfig, yaw_rad: float | None = None) -> Observation:
     """Assemble an observation: local target and target velocity from the reference state and the goal."""
     if o_map.shape != tuple(cfg.shape):
         raise ValueError(f"o_map has shape {o_map.shape}, expected {tuple(cfg.shape)}")
@@ -83,4 +85,5 @@ def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.nd
     target_vel = delta / n * cfg.target_speed_m_s if n > 1e-6 else np.zeros(3)
     return Observation(float(stamp_s), o_map, np.asarray(map_origin_ned_m, dtype=float), cfg.res_m, pos,
                        np.asarray(vel_ned_m_s, dtype=float), np.asarray(acc_ned_m_s2, dtype=float),
-                       np.asarray(goal_ned_m, dtype=float), target, target_vel)
+                       np.asarray(goal_ned_m, dtype=float), target, target_vel,
+                       None if yaw_rad is None else float(yaw_rad))

@@ -74,6 +74,14 @@ class DTRuntimeConfig:
     dip_m: float = field(default=0.02, metadata={"min": 0.0, "max": 0.2})
     recover_s: float = field(default=0.5, metadata={"min": 0.0})
     """The next replan (2 Hz): where each accepted plan hands over, the clearance may not have shrunk."""
+    view_half_angle_deg: float = field(default=0.0, metadata={"min": 0.0, "max": 180.0})
+    """A plan may only go where the forward camera has looked: each checked point more than ``view_free_m``
+    from the start must lie within ± this of the heading, widened by ``yaw_rate_deg_s`` for each second until
+    it is reached (the vehicle turns towards its plan meanwhile). 0 turns it off; it needs the observation's
+    heading. On the camera's map what it has not seen is free (docs/decisions.md D26)."""
+    yaw_rate_deg_s: float = field(default=45.0, metadata={"min": 0.0})
+    """How fast the heading follows the plan (PX4's MPC_YAWRAUTO_MAX default, as simulated)."""
+    view_free_m: float = field(default=0.15, metadata={"min": 0.0})
     restart_withheld: bool = True
     """When the plan is withheld, the context restarts from the newest step and the DT is asked again at once
     (the symmetric retries, if needed, then see that one-step context). Stopped in front of an obstacle, the
@@ -112,7 +120,7 @@ class DTPlanner:
         self._context_actions = bool(self.card.data.get("context_actions", True))
         self._warned_for: float | None = None
         self.last_reject: str | None = None
-        """Why the last plan() returned None: 'non_finite', 'too_fast', 'vertical' or 'unsafe'."""
+        """Why the last plan() returned None: 'non_finite', 'too_fast', 'vertical', 'unseen' or 'unsafe'."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
         self.reset(np.zeros(3))
 
@@ -178,7 +186,7 @@ class DTPlanner:
         self.last_symmetry, self.last_restart = 0, False
         traj = self._trajectory(self.norm.action_out(pred), obs)
         self.last_reject = self._check(traj, obs)
-        if self.last_reject in ("too_fast", "vertical", "unsafe"):
+        if self.last_reject in ("too_fast", "vertical", "unseen", "unsafe"):
             retry = self._restart(obs) if self.cfg.restart_withheld and len(self._ctx) > 1 else None
             if retry is None and self.cfg.symmetric_retries:
                 retry = self._symmetric_retry(obs)
@@ -198,7 +206,7 @@ class DTPlanner:
         return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), self.horizon_s, self.name)
 
     def _check(self, traj: Trajectory, obs: Observation) -> str | None:
-        """Why the plan may not fly ('non_finite', 'too_fast', 'vertical', 'unsafe'), or None."""
+        """Why the plan may not fly ('non_finite', 'too_fast', 'vertical', 'unseen', 'unsafe'), or None."""
         if not traj.is_finite():
             return "non_finite"
         span = obs.stamp_s + np.linspace(0.0, min(self.cfg.check_s, traj.duration_s), 16)
@@ -207,6 +215,8 @@ class DTPlanner:
         dev = np.abs(traj.sample(span)[:, 2] - obs.goal_ned_m[2])
         if dev.max() > max(self.cfg.max_vertical_m, dev[0] + 1e-6):
             return "vertical"
+        if self.cfg.view_half_angle_deg > 0 and obs.yaw_rad is not None and not self._seen(traj, obs):
+            return "unseen"
         if self.cfg.min_clearance_m > 0 and not self._clear(traj, obs):
             return "unsafe"
         return None
@@ -264,15 +274,32 @@ class DTPlanner:
             self._grid_obs, self._grid_cached = obs, LocalGrid.from_observation(obs)
         return self._grid_cached
 
-    def _clear(self, traj: Trajectory, obs: Observation) -> bool:
-        """Whether the plan's first ``check_s`` and the stop after them keep clear on the local map."""
+    def _checked(self, traj: Trajectory, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """(times after the plan's start (n,), points (n, 3)): the plan's first ``check_s`` and the fallback's
+        stop after them."""
         span = min(self.cfg.check_s, traj.duration_s)
         dt = np.linspace(0.0, span, 16)
         stop = brake(obs.stamp_s + span, *traj.state(obs.stamp_s + span),
                      FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2))
         dt_stop = np.linspace(0.0, stop.duration_s, 9)[1:]
         pts = np.vstack([traj.sample(obs.stamp_s + dt), stop.sample(stop.stamp_s + dt_stop)])
-        dt = np.concatenate([dt, span + dt_stop])
+        return np.concatenate([dt, span + dt_stop]), pts
+
+    def _seen(self, traj: Trajectory, obs: Observation) -> bool:
+        """Whether the checked points lie where the camera looks, or can look by then (``view_half_angle_deg``)."""
+        dt, pts = self._checked(traj, obs)
+        rel = pts[:, :2] - pts[0, :2]
+        far = np.hypot(rel[:, 0], rel[:, 1]) > self.cfg.view_free_m
+        if not far.any():
+            return True
+        bearing = np.arctan2(rel[far, 1], rel[far, 0])
+        off = np.abs((bearing - obs.yaw_rad + np.pi) % (2 * np.pi) - np.pi)
+        allowed = np.radians(self.cfg.view_half_angle_deg + self.cfg.yaw_rate_deg_s * dt[far])
+        return bool(np.all(off <= allowed))
+
+    def _clear(self, traj: Trajectory, obs: Observation) -> bool:
+        """Whether the plan's first ``check_s`` and the stop after them keep clear on the local map."""
+        dt, pts = self._checked(traj, obs)
         d = self._grid(obs).distance(pts[:, :2])
         if d[0] <= 0.0:  # the map puts the vehicle inside an obstacle: no plan from here is known to be safe
             return False

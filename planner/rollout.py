@@ -96,7 +96,7 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
             log.event(state.stamp_s, "reanchor", error_m=round(float(np.linalg.norm(ref_pos - state.pos_ned_m)), 3))
             ref_pos, ref_vel, ref_acc = state.pos_ned_m, state.vel_ned_m_s, state.acc_ned_m_s2
         o_map, origin = sensing.window(state)
-        obs = build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, goal, obs_cfg)
+        obs = build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, goal, obs_cfg, state.yaw_rad)
         t0 = time.perf_counter()
         new = planner.plan(obs)
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)

@@ -186,7 +186,8 @@ def test_bench_planner_reports_onnxruntime_and_torch_step_times(model, capsys):
     _, _, out = model
     assert main(["bench", "planner", "--model", str(out), "--steps", "10"]) == 0
     figures = json.loads(capsys.readouterr().out)
-    assert figures["dt_step_ms"] > 0 and figures["dt_step_torch_ms"] > 0 and figures["symmetric_retry_ms"] > 0
+    assert figures["dt_step_ms"] > 0 and figures["dt_step_torch_ms"] > 0
+    assert figures["withheld_step_ms"] > figures["dt_step_ms"]
     assert figures["steps"] == 10
 
 
@@ -341,6 +342,33 @@ def test_plan_leaving_the_altitude_band_is_not_returned(model):
     off = _rest_obs(empty, (1.0, 1.0, -2.1))  # 0.6 m above the goal's altitude: may only come back
     assert p._check(moving((1.0, 1.0, -2.1), (0.0, 0.0, 0.2)), off) is None
     assert p._check(moving((1.0, 1.0, -2.1), (0.0, 0.0, -0.1)), off) == "vertical"
+
+
+def test_plans_go_only_where_the_camera_can_look_when_the_heading_is_known(model):
+    import dataclasses
+
+    from planner import quintic
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner, DTRuntimeConfig
+    from planner.trajectory import Trajectory
+
+    _, _, out = model
+    p = DTPlanner(out, cfg=DTRuntimeConfig(view_half_angle_deg=43.5))
+    obs = _rest_obs(np.zeros(ObservationConfig().shape, np.uint8), (1.05, 1.05, -1.5))
+
+    def to(d):  # rest to rest, 1 m along d in the plan's 2 s
+        head = quintic.head_from_state(obs.pos_ned_m, np.zeros(3), np.zeros(3))
+        tail = quintic.solve_boundary(head, obs.pos_ned_m + np.array([*d, 0.0]), np.zeros(3), np.zeros(3), 2.0)
+        return Trajectory.single(0.0, quintic.from_head_tail(head, tail), 2.0, "dt")
+
+    north = dataclasses.replace(obs, yaw_rad=0.0)
+    assert p._check(to((1.0, 0.0)), north) is None
+    assert p._check(to((0.7, 0.7)), north) is None  # 45 deg off: the camera turns that far by the time it is there
+    assert p._check(to((0.0, 1.0)), north) == "unseen"  # sideways, faster than the heading can follow
+    assert p._check(to((-1.0, 0.0)), north) == "unseen"  # backwards, where the camera has not looked
+    assert p._check(to((0.0, 1.0)), dataclasses.replace(obs, yaw_rad=np.pi / 2)) is None  # facing that way
+    assert p._check(to((-1.0, 0.0)), obs) is None  # heading unknown: no view check
+    assert DTPlanner(out)._check(to((-1.0, 0.0)), north) is None  # off by default
 
 
 class _Ahead:
