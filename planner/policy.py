@@ -154,7 +154,7 @@ class DTPlanner:
         self.last_symmetry = 0
         """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
         self.last_restart = False
-        """Whether the last plan came after a context restart (``restart_withheld``)."""
+        """Whether the last step restarted the context (``restart_withheld``)."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; an unchanged map (hovering, a stale camera) reuses the last latent."""
