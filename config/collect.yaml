@@ -17,4 +17,4 @@ perturb_steps: [1, 3]
 perturb_gap_steps: 3
 perturb_clearance_m: 0.4
 perturb_check_s: 1.0
-perturb_stop: true          #   ...and so must the brake to rest after that second (D24)
+perturb_stop: false         # true: so must the brake to rest after that second (D24; not better on dev worlds)

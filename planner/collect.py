@@ -63,11 +63,13 @@ class CollectConfig:
     """A straight plan flies only while it keeps this far from every obstacle (true world) over its first
     ``perturb_check_s``: the detours bring the vehicle close, not into a collision."""
     perturb_check_s: float = field(default=1.0, metadata={"min": 0.1})
-    perturb_stop: bool = True
+    perturb_stop: bool = False
     """Check the stop after ``perturb_check_s`` too (the fallback's brake from the detour's state there): a
     detour must leave the vehicle able to stop clear, as the DT's own plan check demands of its plans. Without
     it, 43 % of the trajectories with detours collided, most 1–1.5 s after the last detour step, the expert's
-    plan starting too close and too fast to turn (dt-v3; docs/decisions.md D24)."""
+    plan starting too close and too fast to turn (dt-v3); with it, 12 % (dt-v4). Off by default: the model
+    trained on that data flew no better on dev worlds, and the shipped model's data was collected without it
+    (docs/decisions.md D24)."""
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ class DTRuntimeConfig:
     dip_m: float = field(default=0.02, metadata={"min": 0.0, "max": 0.2})
     recover_s: float = field(default=0.5, metadata={"min": 0.0})
     """The next replan (2 Hz): where each accepted plan hands over, the clearance may not have shrunk."""
-    view_half_angle_deg: float = field(default=0.0, metadata={"min": 0.0, "max": 180.0})
+    view_half_angle_deg: float = field(default=70.0, metadata={"min": 0.0, "max": 180.0})
     """A plan may only go where the forward camera has looked: each checked point more than ``view_free_m``
     from the start must lie within ± this of the heading, widened by ``yaw_rate_deg_s`` for each second until
     it is reached (the vehicle turns towards its plan meanwhile). 0 turns it off; it needs the observation's

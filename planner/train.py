@@ -64,9 +64,10 @@ class TrainConfig:
     n_step: int | None = field(default=2, metadata={"min": 1})
     """N of the N-step RTG; null = whole-episode return-to-go (the ablation's 'w/o N-step')."""
     val_fraction: float = field(default=0.15, metadata={"min": 0.0, "max": 0.9})
-    outcomes: tuple[str, ...] = ("goal", "collision")
-    """Expert flights trained on, by outcome: a timed-out flight is not expert behaviour; a collided one is,
-    up to ``collision_cut_s`` before the collision (D24)."""
+    outcomes: tuple[str, ...] = ("goal",)
+    """Expert flights trained on, by outcome. A timed-out flight is not expert behaviour; with ``collision``
+    listed, a collided one is trained on up to ``collision_cut_s`` before the collision (D24: tried, the model
+    flew no better on dev worlds, so the default keeps goal flights only, as the shipped model was trained)."""
     collision_cut_s: float = field(default=4.0, metadata={"min": 0.0})
     """A collided flight's last this-many seconds are left out: the steps that led into the collision (with
     the 2 s action horizon, their labels end 2 s before it). Most collisions in the detour data came 1–1.5 s
