@@ -151,6 +151,7 @@ class DTPlanner:
         self._last_latent: np.ndarray | None = None
         self._grid_obs: Observation | None = None
         self._grid_cached: LocalGrid | None = None
+        self._checked_for: tuple[Trajectory, tuple[np.ndarray, np.ndarray]] | None = None
         self.last_symmetry = 0
         """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
         self.last_restart = False
@@ -276,14 +277,17 @@ class DTPlanner:
 
     def _checked(self, traj: Trajectory, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(times after the plan's start (n,), points (n, 3)): the plan's first ``check_s`` and the fallback's
-        stop after them."""
+        stop after them; the view and the clearance checks of one plan share them."""
+        if self._checked_for is not None and self._checked_for[0] is traj:
+            return self._checked_for[1]
         span = min(self.cfg.check_s, traj.duration_s)
         dt = np.linspace(0.0, span, 16)
         stop = brake(obs.stamp_s + span, *traj.state(obs.stamp_s + span),
                      FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2))
         dt_stop = np.linspace(0.0, stop.duration_s, 9)[1:]
         pts = np.vstack([traj.sample(obs.stamp_s + dt), stop.sample(stop.stamp_s + dt_stop)])
-        return np.concatenate([dt, span + dt_stop]), pts
+        self._checked_for = (traj, (np.concatenate([dt, span + dt_stop]), pts))
+        return self._checked_for[1]
 
     def _seen(self, traj: Trajectory, obs: Observation) -> bool:
         """Whether the checked points lie where the camera looks, or can look by then (``view_half_angle_deg``)."""
