@@ -11,6 +11,7 @@ context_actions: false      # action tokens carry zeros: with past actions shown
 rtg_scale: 100.0            # reward cells per RTG unit
 action_length_m: 1.6        # coefficient normalization length (0.8 m/s x 2 s)
 threads: 2
+flush_denormal: false       # true: ~3x faster autoencoder steps late in training (D27); the shipped model ran without
 checkpoint_every: 1000
 ae:
   channels: [8, 16, 32]

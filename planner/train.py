@@ -90,6 +90,10 @@ class TrainConfig:
     action_length_m: float = field(default=1.6, metadata={"min": 0.01})
     """Length scale of the coefficient normalization (0.8 m/s × 2 s)."""
     threads: int = field(default=2, metadata={"min": 1})
+    flush_denormal: bool = False
+    """Flush denormal floats to zero (CPU FTZ/DAZ). As the autoencoder trains, its backward pass fills with
+    denormals: with the trained weights one step took 337 ms against 110 ms with this on (2 threads, this
+    machine; docs/decisions.md D27). Off by default only because the shipped model was trained without it."""
     checkpoint_every: int = field(default=1000, metadata={"min": 1})
     ae: AEConfig = field(default_factory=AEConfig)
     ae_train: AETrainConfig = field(default_factory=AETrainConfig)
@@ -288,11 +292,18 @@ def plot_losses(history: list[dict], title: str, path: Path) -> None:
     plt.close(fig)
 
 
+def set_cpu_mode(cfg: TrainConfig) -> None:
+    """Threads and denormal handling for training. The flush mode is set first: torch's worker threads inherit
+    the floating-point mode of the thread that starts them, so it reaches them only if set before they start."""
+    torch.set_flush_denormal(cfg.flush_denormal)
+    torch.set_num_threads(cfg.threads)
+
+
 def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     """Both phases, then ONNX export and the model card. Returns the training summary."""
     from planner.export import export_model
 
-    torch.set_num_threads(cfg.threads)
+    set_cpu_mode(cfg)
     t0 = time.perf_counter()
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)

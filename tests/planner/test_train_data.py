@@ -134,3 +134,19 @@ def test_plan_action_is_the_experts_own_plan_and_the_executed_fit_where_it_made_
         np.testing.assert_allclose(fitted.sample(tau), own[i].sample(steps[i].stamp_s + tau), atol=2e-3)
     np.testing.assert_array_equal(got[1], executed[1])  # no plan at step 1: the executed fit stands in
     assert not np.allclose(executed[0], got[0], atol=1e-4)  # step 0's executed reference switches plan at 1 s
+
+
+def test_training_can_flush_denormals_and_sets_its_threads():
+    torch = pytest.importorskip("torch")
+    from planner.train import TrainConfig, set_cpu_mode
+
+    threads = torch.get_num_threads()
+    tiny = torch.tensor([1e-39])  # a float32 denormal
+    try:
+        set_cpu_mode(TrainConfig(flush_denormal=True, threads=1))
+        assert (tiny * 1.0).item() == 0.0 and torch.get_num_threads() == 1
+        set_cpu_mode(TrainConfig(flush_denormal=False, threads=1))
+        assert (tiny * 1.0).item() > 0.0
+    finally:
+        torch.set_flush_denormal(False)
+        torch.set_num_threads(threads)
