@@ -12,6 +12,7 @@ No torch here: collection runs without it.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -51,6 +52,11 @@ class TrajectoryRecord:
     @property
     def steps(self) -> int:
         return len(self.reward)
+
+    def head(self, n: int) -> TrajectoryRecord:
+        """The record of its first ``n`` steps (meta unchanged)."""
+        per_step = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "meta"}
+        return dataclasses.replace(self, **{k: None if v is None else v[:n] for k, v in per_step.items()})
 
     def o_map(self, shape: tuple[int, int, int]) -> np.ndarray:
         """Unpacked maps (T, *shape) uint8."""

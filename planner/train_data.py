@@ -120,20 +120,20 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
         n = kept_steps(rec.stamp_s, entry["outcome"], collision_cut_s)
         if entry["outcome"] != "goal" and n < min_steps:
             continue
+        rec = rec.head(n)
         shape = tuple(rec.meta["obs_shape"])
         horizon = float(rec.meta["horizon_s"])
-        parts["bits"].append(rec.o_map_bits[:n])
-        parts["target"].append(rec.o_target[:n])
+        parts["bits"].append(rec.o_map_bits)
+        parts["target"].append(rec.o_target)
         if action_label == "plan" and rec.plan_action is None:
             raise ValueError(f"{root / entry['file']}: no plan_action recorded (collected before it was); "
                              "recollect, or train with action_label: executed")
-        action = np.asarray(rec.plan_action if action_label == "plan" else rec.action, dtype=np.float32)[:n]
-        perturbed = None if rec.perturbed is None else rec.perturbed[:n]
-        ok = label_mask(rec.stamp_s[:n], perturbed, action, horizon, action_label)
+        action = np.asarray(rec.plan_action if action_label == "plan" else rec.action, dtype=np.float32)
+        ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon, action_label)
         parts["action"].append(np.where(ok[:, None], action, 0.0))
         parts["ok"].append(ok)
-        parts["reward"].append(rec.reward[:n])
-        parts["rtg"].append(n_step_rtg(step_rewards(rec.reward[:n], reward_timing), n_step))
+        parts["reward"].append(rec.reward)
+        parts["rtg"].append(n_step_rtg(step_rewards(rec.reward, reward_timing), n_step))
         parts["start"].append(np.full(n, offset))
         parts["traj"].append(np.full(n, t))
         keys.append(f"{rec.meta['suite']}-{rec.meta['world_seed']}")
