@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from planner import quintic
-from planner.fallback import FallbackConfig, brake
+from planner.fallback import FallbackConfig, then_stop
 from planner.observation import Observation
 from planner.trajectory import Trajectory
 
@@ -108,12 +108,9 @@ def straight_plan(obs: Observation, horizon_s: float, samples: int = 20) -> Traj
 def detour_check_points(plan: Trajectory, stamp_s: float, cfg: CollectConfig) -> np.ndarray:
     """Points (n, 3) a detour must keep ``perturb_clearance_m`` from: its first ``perturb_check_s`` and, with
     ``perturb_stop``, the brake to rest from there."""
-    span = min(cfg.perturb_check_s, plan.duration_s)
-    pts = plan.sample(stamp_s + np.linspace(0.0, span, 11))
     if not cfg.perturb_stop:
-        return pts
-    stop = brake(stamp_s + span, *plan.state(stamp_s + span), FallbackConfig())
-    return np.vstack([pts, stop.sample(stop.stamp_s + np.linspace(0.0, stop.duration_s, 7)[1:])])
+        return plan.sample(stamp_s + np.linspace(0.0, min(cfg.perturb_check_s, plan.duration_s), 11))
+    return then_stop(plan, stamp_s, cfg.perturb_check_s, FallbackConfig(), 11, 6)[1]
 
 
 class Perturbed:

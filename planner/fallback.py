@@ -34,6 +34,18 @@ def brake(stamp_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, cfg
     return Trajectory.single(stamp_s, quintic.from_head_tail(head, tail), t, "brake")
 
 
+def then_stop(plan: Trajectory, stamp_s: float, span_s: float, cfg: FallbackConfig, samples: int,
+              stop_samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where a plan goes if it is flown for ``span_s`` from ``stamp_s`` and then braked to rest: (times after
+    ``stamp_s`` (n,), points (n, 3)), ``samples`` along the plan and ``stop_samples`` along the stop after it."""
+    span = min(span_s, plan.duration_s)
+    dt = np.linspace(0.0, span, samples)
+    stop = brake(stamp_s + span, *plan.state(stamp_s + span), cfg)
+    dt_stop = np.linspace(0.0, stop.duration_s, stop_samples + 1)[1:]
+    pts = np.vstack([plan.sample(stamp_s + dt), stop.sample(stop.stamp_s + dt_stop)])
+    return np.concatenate([dt, span + dt_stop]), pts
+
+
 def fallback(current: Trajectory, stamp_s: float, cfg: FallbackConfig) -> Trajectory:
     """The trajectory to fly when a replan gave nothing: ``current`` if enough of it is left, else a stop."""
     if current.end_s - stamp_s >= cfg.keep_min_s or current.planner in ("brake", "hold"):

@@ -19,7 +19,7 @@ import numpy as np
 
 from planner import quintic
 from planner.card import ModelCard, load_card
-from planner.fallback import FallbackConfig, brake
+from planner.fallback import FallbackConfig, then_stop
 from planner.localgrid import LocalGrid
 from planner.observation import Observation
 from planner.train_data import Normalization, symmetries, transform_actions, transform_maps, transform_xy
@@ -176,17 +176,11 @@ class DTPlanner:
         target = self.norm.target_in(raw)
         rtg_in = float(self.norm.rtg_in(self.rtg))
         self._ctx.append((rtg_in, latent, target, np.zeros(9, np.float32), self._last_map, raw))
-        pred = self._predict()
-        if pred is None:
+        traj, self.last_reject = self._ask(obs)
+        if traj is None:
             self._ctx.pop()  # a bad output must not become context for the next step
-            self.last_reject = "non_finite"
             return None
-        if self._context_actions:
-            r, z, t, _, key, raw = self._ctx[-1]
-            self._ctx[-1] = (r, z, t, pred.astype(np.float32), key, raw)
         self.last_symmetry, self.last_restart = 0, False
-        traj = self._trajectory(self.norm.action_out(pred), obs)
-        self.last_reject = self._check(traj, obs)
         if self.last_reject in ("too_fast", "vertical", "unseen", "unsafe"):
             retry = self._restart(obs) if self.cfg.restart_withheld and len(self._ctx) > 1 else None
             if retry is None and self.cfg.symmetric_retries:
@@ -228,14 +222,20 @@ class DTPlanner:
         self._ctx.clear()
         self._ctx.append(newest)
         self.last_restart = True
+        traj, reject = self._ask(obs)
+        return traj if reject is None else None
+
+    def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
+        """The DT's answer to the context as it stands, checked: (plan, None) if it may fly, (plan, why not),
+        or (None, 'non_finite'). Cards that feed past actions keep the answer in the newest context step."""
         pred = self._predict()
         if pred is None:
-            return None
+            return None, "non_finite"
         if self._context_actions:
-            r, z, t, _, key, raw = newest
+            r, z, t, _, key, raw = self._ctx[-1]
             self._ctx[-1] = (r, z, t, pred.astype(np.float32), key, raw)
         traj = self._trajectory(self.norm.action_out(pred), obs)
-        return traj if self._check(traj, obs) is None else None
+        return traj, self._check(traj, obs)
 
     def _symmetric_retry(self, obs: Observation) -> Trajectory | None:
         """The DT asked under each other plane symmetry (``symmetric_retries``): the passing plan that ends
@@ -280,14 +280,10 @@ class DTPlanner:
         stop after them; the view and the clearance checks of one plan share them."""
         if self._checked_for is not None and self._checked_for[0] is traj:
             return self._checked_for[1]
-        span = min(self.cfg.check_s, traj.duration_s)
-        dt = np.linspace(0.0, span, 16)
-        stop = brake(obs.stamp_s + span, *traj.state(obs.stamp_s + span),
-                     FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2))
-        dt_stop = np.linspace(0.0, stop.duration_s, 9)[1:]
-        pts = np.vstack([traj.sample(obs.stamp_s + dt), stop.sample(stop.stamp_s + dt_stop)])
-        self._checked_for = (traj, (np.concatenate([dt, span + dt_stop]), pts))
-        return self._checked_for[1]
+        checked = then_stop(traj, obs.stamp_s, self.cfg.check_s, FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2),
+                            16, 8)
+        self._checked_for = (traj, checked)
+        return checked
 
     def _seen(self, traj: Trajectory, obs: Observation) -> bool:
         """Whether the checked points lie where the camera looks, or can look by then (``view_half_angle_deg``)."""
