@@ -82,6 +82,7 @@ class DTRuntimeConfig:
     yaw_rate_deg_s: float = field(default=45.0, metadata={"min": 0.0})
     """How fast the heading follows the plan (PX4's MPC_YAWRAUTO_MAX default, as simulated)."""
     view_free_m: float = field(default=0.15, metadata={"min": 0.0})
+    """Points this close to the plan's start are not held to the view (the vehicle's own cell and its edge)."""
     restart_withheld: bool = True
     """When the plan is withheld, the context restarts from the newest step and the DT is asked again at once
     (the symmetric retries, if needed, then see that one-step context). Stopped in front of an obstacle, the
