@@ -175,7 +175,12 @@ class World:
     def occupancy(self, origin_ned_m: np.ndarray, shape: tuple[int, int, int], res_m: float) -> np.ndarray:
         """Occupancy (bool, ``shape``) of the cells whose lower corner is ``origin + index * res``.
 
-        A cell is occupied when its centre lies inside an obstacle (the ground is not drawn)."""
+        A cell is occupied when an obstacle reaches into it: its footprint overlaps the cell's square and its
+        height spans part of the cell's (the ground is not drawn). That is what a
+        perfect sensor marks (the cell a surface point falls in, as the camera's voxel map does), and what
+        :attr:`planner.localgrid.LocalGrid.clearance` takes as its lower bound. Marking only the cells whose
+        centre lies inside let that bound overstate the clearance by up to 7 cm at 0.1 m cells, and the DT's
+        accepted plans grazed obstacles by a millimetre (docs/decisions.md D28)."""
         origin = np.asarray(origin_ned_m, dtype=float)
         nx, ny, nz = shape
         occ = np.zeros(shape, dtype=bool)
@@ -194,15 +199,30 @@ class World:
             j1 = min(int(np.ceil((self.center[i, 1] + r - lo[1]) / res_m)), ny)
             if i1 <= i0 or j1 <= j0:
                 continue
-            zmask = (zc >= -self.height[i]) & (zc <= 0.0)
+            zmask = (zc + res_m / 2 > -self.height[i]) & (zc - res_m / 2 < 0.0)
             if not zmask.any():
                 continue
             xs = lo[0] + (np.arange(i0, i1) + 0.5) * res_m
             ys = lo[1] + (np.arange(j0, j1) + 0.5) * res_m
             gx, gy = np.meshgrid(xs, ys, indexing="ij")
-            inside = self._sdf2d(np.stack([gx.ravel(), gy.ravel()], axis=1), np.array([i]))[:, 0] <= 0.0
-            occ[i0:i1, j0:j1, :] |= inside.reshape(gx.shape)[:, :, None] & zmask[None, None, :]
+            touched = self._overlaps_cells(np.stack([gx.ravel(), gy.ravel()], axis=1), res_m / 2, i)
+            occ[i0:i1, j0:j1, :] |= touched.reshape(gx.shape)[:, :, None] & zmask[None, None, :]
         return occ
+
+    def _overlaps_cells(self, centres: np.ndarray, half: float, i: int) -> np.ndarray:
+        """Whether obstacle ``i``'s footprint overlaps each axis-aligned square (centre (m, 2), half side)."""
+        d = centres - self.center[i]
+        if self.kind[i] == CYLINDER:  # the square's point nearest the circle's centre
+            return np.hypot(*(np.abs(d) - np.minimum(np.abs(d), half)).T) < self.half[i, 0]
+        # Separating axes: the square's two and the box's two (a touching edge is no overlap).
+        c, s = self._cos[i], self._sin[i]
+        hx, hy = self.half[i]
+        u, v = np.array([c, s]), np.array([-s, c])
+        sep = np.zeros(len(centres), bool)
+        for axis in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), u, v):
+            reach = half * (abs(axis[0]) + abs(axis[1])) + hx * abs(axis @ u) + hy * abs(axis @ v)
+            sep |= np.abs(d @ axis) >= reach - 1e-9
+        return ~sep
 
     def footprints(self) -> list[tuple[str, np.ndarray]]:
         """Each obstacle's type and 2D outline (k, 2) for drawing."""

@@ -130,7 +130,7 @@ def test_plan_contract(vel, acc):
 
 def test_reset_forgets_the_last_path():
     w = World(make_world("grid", 1000))
-    first, second = observe(w, np.array([9.0, 16.0, -1.5])), observe(w, np.array([9.4, 16.1, -1.5]))
+    first, second = observe(w, np.array([9.0, 16.0, -1.5])), observe(w, np.array([9.4, 16.0, -1.5]))
     used = MedialPlanner()
     used.plan(first)
     used.reset(w.goal)

@@ -45,17 +45,38 @@ def test_collision_uses_vehicle_radius_and_ground():
     assert hits.tolist() == [True, False, True]
 
 
-def test_occupancy_raster_matches_distance_at_any_resolution():
-    w = _world([cylinder((5.0, 0.0), 0.5, 2.0), box((2.0, 2.0), (0.6, 0.3), 0.4, 3.0)])
+def test_occupancy_marks_every_cell_an_obstacle_reaches_into():
+    w = _world([cylinder((5.03, 0.02), 0.5, 2.0), box((2.0, 2.0), (0.6, 0.3), 0.4, 3.0)])
+    rng = np.random.default_rng(0)
     for res in (0.1, 0.25):
         origin = np.array([0.0, -2.5, -3.0])
         shape = (int(8 / res), int(6 / res), int(3 / res))
         occ = w.occupancy(origin, shape, res)
-        idx = np.argwhere(np.ones(shape, bool))
+        # Points inside the obstacles, the surface included: each lies in a marked cell.
+        pts = origin + rng.uniform(0, 1, (40000, 3)) * np.array(shape) * res
+        inside = pts[w.distance(pts) <= 0.0]
+        cells = np.floor((inside - origin) / res).astype(int)
+        assert len(cells) > 100 and occ[tuple(cells.T)].all()
+        # A marked cell's centre is no farther than half a cell diagonal from an obstacle (horizontally).
+        idx = np.argwhere(occ)
         centres = origin + (idx + 0.5) * res
-        inside = (w.distance(centres) <= 0.0).reshape(shape)
-        assert occ.any()
-        np.testing.assert_array_equal(occ, inside)
+        assert w._sdf2d(centres[:, :2], np.arange(w.n_obstacles)).min(axis=1).max() <= res * np.sqrt(0.5) + 1e-9
+
+
+def test_local_clearance_never_overstates_the_true_distance():
+    """The clearance a planner reads off the oracle's window is a lower bound at every cell centre (it used to
+    overstate by up to 7 cm when only cells with their centre inside were marked)."""
+    from planner.localgrid import LocalGrid
+
+    w = _world([cylinder((5.03, 0.02), 0.5, 4.0), box((2.0, 2.0), (0.6, 0.3), 0.4, 3.0),
+                box((7.46, -2.04), (0.44, 0.26), 0.0, 3.0)])
+    origin = np.array([0.0, -4.0, -2.0])
+    grid = LocalGrid(w.occupancy(origin, (100, 80, 10), 0.1).astype(np.uint8), origin, 0.1)
+    centres = grid.to_xy(np.argwhere(np.ones(grid.shape2d, bool)))
+    true = w.distance(np.c_[centres, np.full(len(centres), -1.5)])
+    free = true > 0
+    assert (grid.clearance.ravel()[free] <= true[free] + 1e-9).all()
+    assert (grid.clearance.ravel()[free] >= true[free] - 0.15).all()  # and not by much
 
 
 def test_spec_roundtrips_through_json():
