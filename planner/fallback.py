@@ -4,10 +4,15 @@ A plan was checked when it was made, so flying on along it for a while is what E
 replan. But a plan that runs out while the vehicle still moves would leave the setpoint jumping to its end point
 and the vehicle overshooting it, so close to its end the fallback switches to a smooth stop: a quintic from the
 reference state to rest along the current direction of travel, decelerating at ``decel_m_s2`` on average.
+
+The last plan was checked against the map it was made on. Given the newest map's clearance, the fallback keeps
+it only while it still keeps clear there (``keep_clearance_m``, or no closer than it is now where it is already
+nearer): a replan withheld because the new map shows an obstacle must not leave the vehicle flying on towards it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +27,14 @@ class FallbackConfig:
     """Keep flying the last plan while at least this much of it is left."""
     decel_m_s2: float = field(default=1.5, metadata={"min": 0.1})
     min_stop_s: float = field(default=0.6, metadata={"min": 0.1})
+    keep_clearance_m: float = field(default=0.3, metadata={"min": 0.0})
+    """The last plan is kept only if what is left of it, and the stop after it, keep this far from obstacles on
+    the newest map (or, if it is nearer already, get no nearer); else the vehicle brakes (docs/decisions.md
+    D29). 0: keep regardless, as EGO-Planner does."""
+
+
+Clearance = Callable[[np.ndarray], np.ndarray]
+"""Distance (m) to the nearest known obstacle at points (n, 3): the newest map's, e.g. ``LocalGrid.distance``."""
 
 
 def brake(stamp_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, cfg: FallbackConfig) -> Trajectory:
@@ -46,9 +59,23 @@ def then_stop(plan: Trajectory, stamp_s: float, span_s: float, cfg: FallbackConf
     return np.concatenate([dt, span + dt_stop]), pts
 
 
-def fallback(current: Trajectory, stamp_s: float, cfg: FallbackConfig) -> Trajectory:
-    """The trajectory to fly when a replan gave nothing: ``current`` if enough of it is left, else a stop."""
-    if current.end_s - stamp_s >= cfg.keep_min_s or current.planner in ("brake", "hold"):
+def fallback(current: Trajectory, stamp_s: float, cfg: FallbackConfig, clearance: Clearance | None = None
+             ) -> Trajectory:
+    """The trajectory to fly when a replan gave nothing: ``current`` if enough of it is left (and, given the
+    newest map's ``clearance``, it still keeps clear), else a stop."""
+    if current.planner in ("brake", "hold"):
+        return current
+    if current.end_s - stamp_s >= cfg.keep_min_s and (clearance is None or _still_clear(current, stamp_s, cfg,
+                                                                                        clearance)):
         return current
     p, v, a = current.state(stamp_s)
     return brake(stamp_s, p, v, a, cfg)
+
+
+def _still_clear(current: Trajectory, stamp_s: float, cfg: FallbackConfig, clearance: Clearance) -> bool:
+    """Whether the part of ``current`` the fallback would still fly, and the stop after it, keep clear."""
+    if cfg.keep_clearance_m <= 0.0:
+        return True
+    _, pts = then_stop(current, stamp_s, max(current.end_s - stamp_s - cfg.keep_min_s, 0.0), cfg, 12, 6)
+    d = clearance(pts)
+    return bool(d.min() >= min(cfg.keep_clearance_m, d[0]) - 1e-6)

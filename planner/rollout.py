@@ -15,6 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from planner.fallback import FallbackConfig, fallback
+from planner.localgrid import LocalGrid
 from planner.observation import Observation, ObservationConfig, build_observation
 from planner.protocol import Planner
 from planner.trajectory import Trajectory
@@ -102,12 +103,15 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)
         if new is None or not new.is_finite():
             new = None
-            kept = fallback(traj, state.stamp_s, ep_cfg.fallback)
+            grid = LocalGrid.from_observation(obs)
+            kept = fallback(traj, state.stamp_s, ep_cfg.fallback, lambda pts: grid.distance(pts[:, :2]))
             log.event(state.stamp_s, "no_plan", fallback="keep" if kept is traj else "brake",
                       reason=getattr(planner, "last_reject", None))
             traj = kept
         else:
             traj = new
+            if getattr(planner, "last_repaired", False):
+                log.event(state.stamp_s, "repaired")
         if on_step is not None:
             on_step(obs, new, state)
         # Setpoints for this plan period, sampled at the setpoint rate (held between samples, as PX4 does).

@@ -1,0 +1,66 @@
+"""The fallback: keep the last plan while enough of it is left and it still keeps clear, else brake to rest."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner import quintic
+from planner.fallback import FallbackConfig, fallback, then_stop
+from planner.trajectory import Trajectory
+
+START = np.array([0.0, 0.0, -1.5])
+
+
+def straight(stamp_s: float = 0.0, speed: float = 0.8, heading=(1.0, 0.0)) -> Trajectory:
+    """A 2 s plan along ``heading`` at ``speed`` from START, moving at that speed from its start."""
+    h = np.array([*heading, 0.0]) / np.hypot(*heading)
+    head = quintic.head_from_state(START, speed * h, np.zeros(3))
+    tail = quintic.solve_boundary(head, START + 2.0 * speed * h, speed * h, np.zeros(3), 2.0)
+    return Trajectory.single(stamp_s, quintic.from_head_tail(head, tail), 2.0, "test")
+
+
+def pillar(centre_xy, radius=0.3):
+    """Clearance to one pillar, as a map would give it."""
+    c = np.asarray(centre_xy, float)
+    return lambda pts: np.hypot(*(pts[:, :2] - c).T) - radius
+
+
+def test_keeps_the_plan_while_enough_is_left_then_brakes_to_rest():
+    plan = straight()
+    assert fallback(plan, 0.5, FallbackConfig()) is plan
+    stop = fallback(plan, 1.2, FallbackConfig())  # 0.8 s left, under keep_min_s
+    assert stop.planner == "brake"
+    p, v, a = stop.state(1.2)
+    np.testing.assert_allclose(p, plan.state(1.2)[0], atol=1e-9)  # from where the reference is
+    np.testing.assert_allclose(v, plan.state(1.2)[1], atol=1e-9)
+    np.testing.assert_allclose(stop.state(stop.end_s)[1], 0.0, atol=1e-9)  # and to rest
+    assert fallback(stop, 1.7, FallbackConfig()) is stop  # a stop under way is kept
+
+
+def test_brakes_when_the_newest_map_shows_an_obstacle_on_the_kept_plan():
+    plan = straight()  # reaches x = 1.6 m
+    ahead = pillar((1.3, 0.1))
+    assert fallback(plan, 0.5, FallbackConfig(), ahead).planner == "brake"
+    aside = pillar((1.3, 1.5))
+    assert fallback(plan, 0.5, FallbackConfig(), aside) is plan
+    assert fallback(plan, 0.5, FallbackConfig(keep_clearance_m=0.0), ahead) is plan  # check off
+
+
+def test_near_an_obstacle_a_plan_that_gets_no_nearer_is_kept():
+    near = pillar((0.0, 0.5))  # 0.2 m from START, under the 0.3 m floor
+    away = straight(heading=(0.0, -1.0))
+    along = straight(heading=(1.0, 0.0))
+    towards = straight(speed=0.3, heading=(0.3, 1.0))
+    assert fallback(away, 0.1, FallbackConfig(), near) is away
+    assert fallback(along, 0.1, FallbackConfig(), near) is along
+    assert fallback(towards, 0.1, FallbackConfig(), near).planner == "brake"
+
+
+def test_plan_then_stop_ends_at_rest_after_the_span():
+    plan = straight()
+    dt, pts = then_stop(plan, 0.5, 1.0, FallbackConfig(), 11, 6)
+    assert len(dt) == len(pts) == 17 and np.all(np.diff(dt) > 0)
+    np.testing.assert_allclose(pts[:11], plan.sample(0.5 + dt[:11]), atol=1e-12)
+    v_end = plan.state(1.5)[1]
+    stop_len = np.linalg.norm(v_end) ** 2 / FallbackConfig().decel_m_s2  # |v| T / 2 with T = 2 |v| / decel
+    np.testing.assert_allclose(pts[-1], plan.state(1.5)[0] + v_end / np.linalg.norm(v_end) * stop_len, atol=1e-9)
