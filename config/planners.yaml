@@ -37,6 +37,9 @@ dt:                         # the DT planner's runtime (the model itself is desc
   min_clearance_m: 0.3      # ...and not returned if it comes closer than this (the fallback flies); 0 = off
   max_vertical_m: 0.4       # nor if it leaves +-0.4 m about the goal's altitude (the map window is 1 m tall)
   view_half_angle_deg: 70   # nor if it goes where the camera has not looked: +-70 deg of the heading, widening
-  yaw_rate_deg_s: 45        #   at the yaw rate (D26); 0 = off
+  yaw_rate_deg_s: 45        #   at the yaw rate (D26) once the map has caught up (view_delay_s 0.5, D30); 0 = off
+  view_delay_s: 0.5
   restart_withheld: true    # a withheld plan: restart the context from the newest step and ask again (D25)...
-  symmetric_retries: true   # ...then ask under the 7 other plane symmetries (D23)
+  symmetric_retries: true   # ...then ask under the 7 other plane symmetries (D23)...
+  repair_iters: 4           # ...then push the DT's plan out of the clearance floor, up to 4 rounds (D30); 0 = off
+  repair_margin_m: 0.05     #   to min_clearance_m + this

@@ -89,6 +89,8 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row["progress"] = round(1.0 - float(np.linalg.norm(world.goal - np.asarray(log.pos[-1]))) / start_gap, 4)
     row["no_plan_steps"] = sum(1 for e in log.events if e["kind"] == "no_plan")
     row["no_plan_frac"] = round(row["no_plan_steps"] / max(row["n_plans"], 1), 4)
+    row["repaired_steps"] = sum(1 for e in log.events if e["kind"] == "repaired")
+    row["repaired_frac"] = round(row["repaired_steps"] / max(row["n_plans"], 1), 4)
     name = episode_name(job.suite, job.seed, job.label)
     row["episode_file"] = f"episodes/{name}.json"
     doc = {"planner": job.planner, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
@@ -222,6 +224,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "progress_mean": round(float(np.mean([r["progress"] for r in rs])), 4),
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
                              "no_plan_frac_all": round(float(np.mean([r["no_plan_frac"] for r in rs])), 4),
+                             "repaired_frac_all": round(float(np.mean([r.get("repaired_frac", 0.0) for r in rs])), 4),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4)}
         for key in SUMMARY_KEYS:
             vals = [r[key] for r in ok if r.get(key) is not None]

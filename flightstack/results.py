@@ -121,12 +121,12 @@ def _rel(path: Path) -> str:
 def _progress_md(results: dict[str, Any], order: list[str]) -> list[str]:
     """Over all episodes (failed ones too): how far along the start-goal line each row got, and how."""
     lines = ["| Method | suite | episodes | success | collisions | mean progress to goal | mean distance flown (m) "
-             "| no-plan steps |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+             "| no-plan steps | repaired plans |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for lab in order:
         for suite, v in sorted(results["summary"].get(lab, {}).items()):
             lines.append(f"| {display_name(lab)} | {suite} | {v['episodes']} | {v['successes']} | {v['collisions']} "
                          f"| {100 * v['progress_mean']:.0f} % | {v['flight_dist_all_m']:.1f} "
-                         f"| {100 * v['no_plan_frac_all']:.0f} % |")
+                         f"| {100 * v['no_plan_frac_all']:.0f} % | {100 * v.get('repaired_frac_all', 0.0):.0f} % |")
     return lines
 
 
@@ -173,7 +173,8 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         "## Camera sensing", "", f"Reproduce: `{res['camera']['command']}`", "",
         *_table_body(res["camera"], ["grid", "random"], order),
         "Over all episodes, failed ones included (progress: share of the start–goal distance closed; no-plan: "
-        "plans withheld because they came within the clearance floor of the known map, the fallback flew):", "",
+        "steps where the DT's plan and every retry were withheld by the plan check, and the fallback flew; "
+        "repaired: steps that flew the DT's plan pushed out of the clearance floor by the shield, D30):", "",
         *_progress_md(res["camera"], order), "",
         "## Oracle sensing (ground-truth window), for comparison", "", f"Reproduce: `{res['oracle']['command']}`",
         "", *_claims_md(claims["oracle"]), "", *_table_body(res["oracle"], ["grid", "random"], order),

@@ -81,6 +81,10 @@ class DTRuntimeConfig:
     heading. On the camera's map what it has not seen is free (docs/decisions.md D26)."""
     yaw_rate_deg_s: float = field(default=45.0, metadata={"min": 0.0})
     """How fast the heading follows the plan (PX4's MPC_YAWRAUTO_MAX default, as simulated)."""
+    view_delay_s: float = field(default=0.5, metadata={"min": 0.0, "max": 5.0})
+    """What the camera turns to shows on the map this much later (three frames at 6 fps make a cell occupied),
+    so the view widens with the yaw rate only after it. Without it, a vehicle curling round a pillar at 45°/s
+    flew into the pillar's unmapped back (dev world, docs/decisions.md D30)."""
     view_free_m: float = field(default=0.15, metadata={"min": 0.0})
     """Points this close to the plan's start are not held to the view (the vehicle's own cell and its edge)."""
     restart_withheld: bool = True
@@ -88,6 +92,13 @@ class DTRuntimeConfig:
     (the symmetric retries, if needed, then see that one-step context). Stopped in front of an obstacle, the
     context fills with one repeated state, a history no expert flight holds, and the DT's answer repeats with
     it; a vehicle at rest with a one-step context is how every training flight began (docs/decisions.md D25)."""
+    repair_iters: int = field(default=4, metadata={"min": 0, "max": 20})
+    """When the DT's plan, its restart and the symmetric retries are all withheld, the DT's (restarted) plan is
+    pushed out of the clearance floor, up to this many rounds, and flown if it then passes the whole check; 0 =
+    off. Without it, a vehicle stopped beside a pillar that the DT kept pressing towards stayed there until the
+    time limit (docs/decisions.md D30)."""
+    repair_margin_m: float = field(default=0.05, metadata={"min": 0.0, "max": 0.5})
+    """How far past ``min_clearance_m`` a repair pushes the plan's samples."""
     symmetric_retries: bool = True
     """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
     other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer
@@ -157,6 +168,8 @@ class DTPlanner:
         """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
         self.last_restart = False
         """Whether the last step restarted the context (``restart_withheld``)."""
+        self.last_repaired = False
+        """Whether the last plan was the DT's pushed out of the clearance floor (``repair_iters``)."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; an unchanged map (hovering, a stale camera) reuses the last latent."""
@@ -181,11 +194,15 @@ class DTPlanner:
         if traj is None:
             self._ctx.pop()  # a bad output must not become context for the next step
             return None
-        self.last_symmetry, self.last_restart = 0, False
+        self.last_symmetry, self.last_restart, self.last_repaired = 0, False, False
         if self.last_reject in ("too_fast", "vertical", "unseen", "unsafe"):
-            retry = self._restart(obs) if self.cfg.restart_withheld and len(self._ctx) > 1 else None
+            retry = None
+            if self.cfg.restart_withheld and len(self._ctx) > 1:
+                traj, retry = self._restart(obs, traj)
             if retry is None and self.cfg.symmetric_retries:
                 retry = self._symmetric_retry(obs)
+            if retry is None and self.cfg.repair_iters > 0:
+                retry = self._repair(traj, obs)
             if retry is not None:
                 self.last_reject = None
                 return retry
@@ -217,14 +234,44 @@ class DTPlanner:
             return "unsafe"
         return None
 
-    def _restart(self, obs: Observation) -> Trajectory | None:
-        """``restart_withheld``: the context cut to its newest step, and the DT's plan from it if that passes."""
+    def _restart(self, obs: Observation, withheld: Trajectory) -> tuple[Trajectory, Trajectory | None]:
+        """``restart_withheld``: the context cut to its newest step. Returns (the DT's plan now, the same plan if
+        it may fly, else None); the first is the withheld plan again if the DT's answer was not finite."""
         newest = self._ctx[-1]
         self._ctx.clear()
         self._ctx.append(newest)
         self.last_restart = True
         traj, reject = self._ask(obs)
-        return traj if reject is None else None
+        if traj is None:
+            return withheld, None
+        return traj, traj if reject is None else None
+
+    def _repair(self, traj: Trajectory, obs: Observation) -> Trajectory | None:
+        """``repair_iters``: the DT's withheld plan pushed out of the clearance floor, or None if that fails.
+
+        Each round moves every sample of the plan that lies within ``min_clearance_m`` + ``repair_margin_m`` of a
+        known obstacle outward along the map's clearance gradient by the shortfall, then refits a3..a5 to the
+        samples from the same reference state. The DT's intent (where it heads, how fast) is kept where the way is
+        clear; near an obstacle the plan slides along its side (docs/decisions.md D30)."""
+        if self.cfg.min_clearance_m <= 0:
+            return None
+        grid = self._grid(obs)
+        tau = np.linspace(0.0, traj.duration_s, 11)[1:]
+        head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
+        want = self.cfg.min_clearance_m + self.cfg.repair_margin_m
+        for _ in range(self.cfg.repair_iters):
+            pts = traj.sample(traj.stamp_s + tau)
+            d, g = grid.distance_gradient(pts[:, :2])
+            norm = np.linalg.norm(g, axis=1)
+            low = (d < want) & (norm > 1e-6)
+            if not low.any():
+                break
+            pts[low, :2] += ((want - d[low]) / norm[low])[:, None] * g[low]
+            traj = self._trajectory(quintic.fit_tail(head, tau, pts).ravel(), obs)
+            if self._check(traj, obs) is None:
+                self.last_repaired = True
+                return traj
+        return None
 
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
         """The DT's answer to the context as it stands, checked: (plan, None) if it may fly, (plan, why not),
@@ -295,7 +342,8 @@ class DTPlanner:
             return True
         bearing = np.arctan2(rel[far, 1], rel[far, 0])
         off = np.abs((bearing - obs.yaw_rad + np.pi) % (2 * np.pi) - np.pi)
-        allowed = np.radians(self.cfg.view_half_angle_deg + self.cfg.yaw_rate_deg_s * dt[far])
+        turned = self.cfg.yaw_rate_deg_s * np.maximum(dt[far] - self.cfg.view_delay_s, 0.0)
+        allowed = np.radians(self.cfg.view_half_angle_deg + turned)
         return bool(np.all(off <= allowed))
 
     def _clear(self, traj: Trajectory, obs: Observation) -> bool:
@@ -337,6 +385,14 @@ class ScheduledRTG:
     def reset(self, goal_ned_m: np.ndarray) -> None:
         self.inner.reset(goal_ned_m)
         self._t0 = None
+
+    @property
+    def last_reject(self) -> str | None:
+        return self.inner.last_reject
+
+    @property
+    def last_repaired(self) -> bool:
+        return self.inner.last_repaired
 
     def plan(self, obs: Observation) -> Trajectory | None:
         if self._t0 is None:

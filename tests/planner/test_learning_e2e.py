@@ -367,6 +367,10 @@ def test_plans_go_only_where_the_camera_can_look_when_the_heading_is_known(model
     assert p._check(to((0.0, 1.0)), north) == "unseen"  # sideways, faster than the heading can follow
     assert p._check(to((-1.0, 0.0)), north) == "unseen"  # backwards, where the camera has not looked
     assert p._check(to((0.0, 1.0)), dataclasses.replace(obs, yaw_rad=np.pi / 2)) is None  # facing that way
+    sixty = (np.cos(np.radians(60)), np.sin(np.radians(60)))  # the heading could turn that far, but the map lags
+    assert p._check(to(sixty), north) == "unseen"
+    assert DTPlanner(out, cfg=DTRuntimeConfig(view_half_angle_deg=43.5, view_delay_s=0.0))._check(to(sixty),
+                                                                                                 north) is None
     assert p._check(to((-1.0, 0.0)), obs) is None  # heading unknown: no view check
     assert DTPlanner(out, cfg=DTRuntimeConfig(view_half_angle_deg=0))._check(to((-1.0, 0.0)), north) is None
 
@@ -413,7 +417,7 @@ def test_withheld_plan_restarts_the_context_and_asks_again(model):
     walled[56:60, :, :] = 1  # a wall 0.5-0.9 m north (+x), the goal beyond it
     results = {}
     for restart in (False, True):
-        p = DTPlanner(out, cfg=DTRuntimeConfig(restart_withheld=restart, symmetric_retries=False))
+        p = DTPlanner(out, cfg=DTRuntimeConfig(restart_withheld=restart, symmetric_retries=False, repair_iters=0))
         p._dt = _Habit(p.norm)
         for _ in range(3):  # open space first: three steps of history, each flown straight on
             assert p.plan(_rest_obs(open_map, (1.05, 1.05, -1.5))) is not None
@@ -436,10 +440,10 @@ def test_withheld_plan_is_replaced_by_a_symmetric_copy_that_passes(model):
     o_map = np.zeros(ObservationConfig().shape, np.uint8)
     o_map[56:60, :, :] = 1  # a wall 0.5-0.9 m north (+x) of the vehicle, the goal beyond it
     obs = _rest_obs(o_map, (1.05, 1.05, -1.5))
-    off = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False))
+    off = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, repair_iters=0))
     off._dt = _Ahead(off.norm)
     assert off.plan(obs) is None and off.last_reject == "unsafe"  # straight on, into the wall
-    p = DTPlanner(out)
+    p = DTPlanner(out, cfg=DTRuntimeConfig(repair_iters=0))
     p._dt = _Ahead(p.norm)
     plan = p.plan(obs)
     assert plan is not None and p.last_reject is None and p.last_symmetry != 0
@@ -447,3 +451,33 @@ def test_withheld_plan_is_replaced_by_a_symmetric_copy_that_passes(model):
     # of the copies that pass (back off, or along the wall either way) the one ending nearest the target
     np.testing.assert_allclose(np.abs(end[:2]), [0.0, 1.0], atol=1e-6)
     assert len(p._ctx) == 1 and p._ctx[-1][1] is p._last_latent  # the context keeps the DT's own frame
+
+
+def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(model):
+    from planner.localgrid import LocalGrid
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    _, _, out = model
+    cfg = ObservationConfig()
+    o_map = np.zeros(cfg.shape, np.uint8)
+    # A pillar of radius 0.3 m, 0.8 m ahead (+x) and 0.4 m to the left (-y): straight on passes 0.1 m from it.
+    origin = np.array([-3.9, -3.9, -1.9])
+    centres = origin[:2] + (np.argwhere(np.ones(cfg.shape[:2], bool)) + 0.5) * cfg.res_m
+    inside = np.hypot(centres[:, 0] - 1.85, centres[:, 1] - 0.65) <= 0.3
+    o_map[tuple(np.argwhere(np.ones(cfg.shape[:2], bool))[inside].T)] = 1
+    obs = _rest_obs(o_map, (1.05, 1.05, -1.5))
+    off = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, repair_iters=0))
+    off._dt = _Ahead(off.norm)
+    assert off.plan(obs) is None and off.last_reject == "unsafe"
+    p = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False))
+    p._dt = _Ahead(p.norm)
+    plan = p.plan(obs)
+    assert plan is not None and p.last_repaired and p.last_reject is None
+    assert p._check(plan, obs) is None  # it passed the whole check
+    grid = LocalGrid.from_observation(obs)
+    samples = plan.sample(np.linspace(0.0, 2.0, 81))
+    assert grid.distance(samples[:, :2]).min() >= p.cfg.min_clearance_m - 0.01  # between the check's samples
+    end = plan.sample(np.array([2.0]))[0] - obs.pos_ned_m
+    assert end[0] > 0.5 and end[1] > 0.1  # still on the way, sliding to the pillar's open (right, +y) side
+    np.testing.assert_allclose(plan.state(0.0)[0], obs.pos_ned_m, atol=1e-9)  # from the reference state
