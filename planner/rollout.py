@@ -103,8 +103,7 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)
         if new is None or not new.is_finite():
             new = None
-            grid = LocalGrid.from_observation(obs)
-            kept = fallback(traj, state.stamp_s, ep_cfg.fallback, lambda pts: grid.distance(pts[:, :2]))
+            kept = fallback(traj, state.stamp_s, ep_cfg.fallback, _map_clearance(obs))
             log.event(state.stamp_s, "no_plan", fallback="keep" if kept is traj else "brake",
                       reason=getattr(planner, "last_reject", None))
             traj = kept
@@ -135,6 +134,12 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
     log.sim_s = log.t[-1]
     log.wall_s = time.perf_counter() - wall0
     return log
+
+
+def _map_clearance(obs: Observation) -> Callable[[np.ndarray], np.ndarray]:
+    """The observation's clearance at points (n, 3), for the fallback's check of the plan it would keep."""
+    grid = LocalGrid.from_observation(obs)
+    return lambda pts: grid.distance(pts[:, :2])
 
 
 def _heading(traj: Trajectory, state: VehicleState, lookahead_s: float) -> float | None:

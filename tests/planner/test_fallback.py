@@ -30,7 +30,7 @@ def test_keeps_the_plan_while_enough_is_left_then_brakes_to_rest():
     assert fallback(plan, 0.5, FallbackConfig()) is plan
     stop = fallback(plan, 1.2, FallbackConfig())  # 0.8 s left, under keep_min_s
     assert stop.planner == "brake"
-    p, v, a = stop.state(1.2)
+    p, v, _ = stop.state(1.2)
     np.testing.assert_allclose(p, plan.state(1.2)[0], atol=1e-9)  # from where the reference is
     np.testing.assert_allclose(v, plan.state(1.2)[1], atol=1e-9)
     np.testing.assert_allclose(stop.state(stop.end_s)[1], 0.0, atol=1e-9)  # and to rest
