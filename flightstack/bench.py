@@ -55,7 +55,8 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
     """``dt_step_ms``: one DT plan step (encoder + DT + quintic) in onnxruntime on one thread, median over the
     observations of a real flight; ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread);
     ``withheld_step_ms``: a whole plan step whose plan is withheld after a full context of accepted ones: the
-    plan, the restart from the newest step (D25) and the 7 symmetric copies (D23), all checked and withheld."""
+    plan, the restart from the newest step (D25), the 7 symmetric copies (D23) and the repair rounds (D30), all
+    checked and withheld."""
     _single_thread()
     import dataclasses
     import time
@@ -79,13 +80,16 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
         ms.append((time.perf_counter() - t1) * 1e3)
         enc_ms.append((t1 - t0) * 1e3)
     withheld_ms = []
-    normal, strict = planner.cfg, dataclasses.replace(planner.cfg, max_speed_m_s=0.1)
+    # Every plan too fast: the plan, the restart, all 7 copies and every repair are withheld; the repair's margin
+    # widened so that its rounds have samples to push (near obstacles, as when it runs in flight).
+    normal = planner.cfg
+    strict = dataclasses.replace(normal, max_speed_m_s=0.1, repair_margin_m=0.5)
     for i in range(planner.k, planner.k + 10):  # a withheld step after a full context of accepted ones
         planner.cfg = normal
         planner.reset(observations[0].goal_ned_m)
         for obs in observations[i - planner.k + 1:i]:
             planner.plan(obs)
-        planner.cfg = strict  # every plan too fast for it: the plan, the restart and all 7 copies withheld
+        planner.cfg = strict
         planner._last_map = None
         planner._sym_latents.clear()  # a new map each step onboard, as above
         t0 = time.perf_counter()

@@ -93,7 +93,8 @@ def _claims_md(claims: list[dict[str, Any]]) -> list[str]:
 
 def _table_body(results: dict[str, Any], suites: list[str], order: list[str]) -> list[str]:
     table = render_table(results["summary"], suites, order, "")
-    return [ln.replace("## ", "#### ") for ln in table.splitlines()[4:]]  # drop the title and the preamble
+    body = [ln.replace("## ", "#### ") for ln in table.splitlines()[4:]]  # drop the title and the preamble
+    return [*body, ""] if body and body[-1] else body  # a table must end before the next paragraph
 
 
 def _copy_plots(run_dir: Path, dest: Path, prefix: str, count: int) -> list[str]:
