@@ -176,8 +176,8 @@ class World:
         """Occupancy (bool, ``shape``) of the cells whose lower corner is ``origin + index * res``.
 
         A cell is occupied when an obstacle reaches into it: its footprint overlaps the cell's square and its
-        height spans part of the cell's (the ground is not drawn). That is what a
-        perfect sensor marks (the cell a surface point falls in, as the camera's voxel map does), and what
+        height spans part of the cell's (the ground is not drawn). That is what a perfect sensor marks (the cell
+        a surface point falls in, as the camera's voxel map does), and what
         :attr:`planner.localgrid.LocalGrid.clearance` takes as its lower bound. Marking only the cells whose
         centre lies inside let that bound overstate the clearance by up to 7 cm at 0.1 m cells, and the DT's
         accepted plans grazed obstacles by a millimetre (docs/decisions.md D28)."""
