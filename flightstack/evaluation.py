@@ -68,7 +68,7 @@ def episode_name(suite: str, seed: int, label: str) -> str:
 def _planner(job: EvalJob):
     planner = make_planner(job.planner, job.planners, job.model_dir, job.rtg)
     if job.rtg_switch:
-        from planner.policy import ScheduledRTG
+        from planner.rtg_schedule import ScheduledRTG
 
         planner = ScheduledRTG(planner, [job.rtg_switch])
     return planner

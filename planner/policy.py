@@ -371,33 +371,3 @@ class DTPlanner:
         out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})[0]
         pred = out[0, -1]
         return pred if np.all(np.isfinite(pred)) else None
-
-
-class ScheduledRTG:
-    """Wraps a DT planner and changes its RTG at given times (the paper's mid-flight RTG switch)."""
-
-    def __init__(self, planner: DTPlanner, schedule: list[tuple[float, float]]):
-        self.inner = planner
-        self.name = planner.name
-        self.schedule = sorted(schedule)
-        self._t0: float | None = None
-
-    def reset(self, goal_ned_m: np.ndarray) -> None:
-        self.inner.reset(goal_ned_m)
-        self._t0 = None
-
-    @property
-    def last_reject(self) -> str | None:
-        return self.inner.last_reject
-
-    @property
-    def last_repaired(self) -> bool:
-        return self.inner.last_repaired
-
-    def plan(self, obs: Observation) -> Trajectory | None:
-        if self._t0 is None:
-            self._t0 = obs.stamp_s
-        due = [rtg for t, rtg in self.schedule if obs.stamp_s - self._t0 >= t - 1e-9]
-        if due:
-            self.inner.set_rtg(due[-1])
-        return self.inner.plan(obs)

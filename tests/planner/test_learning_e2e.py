@@ -481,3 +481,26 @@ def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(mode
     end = plan.sample(np.array([2.0]))[0] - obs.pos_ned_m
     assert end[0] > 0.5 and end[1] > 0.1  # still on the way, sliding to the pillar's open (right, +y) side
     np.testing.assert_allclose(plan.state(0.0)[0], obs.pos_ned_m, atol=1e-9)  # from the reference state
+
+
+def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):
+    import dataclasses
+
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner
+    from planner.rtg_schedule import ScheduledRTG
+
+    _, _, out = model
+    dt = DTPlanner(out, rtg=0.0)
+    lo, hi = dt.card.rtg_range
+    scheduled = ScheduledRTG(dt, [(1.0, hi)])
+    obs = _rest_obs(np.zeros(ObservationConfig().shape, np.uint8), (1.05, 1.05, -1.5))
+    seen = []
+    for k in range(4):  # plan steps at 2 Hz from t = 5 s: the switch is due 1 s after the first
+        scheduled.plan(dataclasses.replace(obs, stamp_s=5.0 + 0.5 * k))
+        seen.append(dt.rtg)
+        assert scheduled.last_reject == dt.last_reject and scheduled.last_repaired == dt.last_repaired
+    assert seen == [lo, lo, hi, hi]
+    scheduled.reset(obs.goal_ned_m)
+    scheduled.plan(dataclasses.replace(obs, stamp_s=20.0))
+    assert dt.rtg == lo  # the clock and the RTG restart with the flight
