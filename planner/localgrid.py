@@ -24,9 +24,19 @@ class LocalGrid:
         self.res = float(res_m)
         self.shape2d = o_map.shape[:2]
 
+    _last: tuple[Observation, LocalGrid] | None = None
+    """The newest observation's grid: a plan step asks for it from the planner, its retries and the fallback."""
+
     @classmethod
     def from_observation(cls, obs: Observation) -> LocalGrid:
-        return cls(obs.o_map, obs.map_origin_ned_m, obs.map_res_m)
+        """The grid of an observation; the same observation again gets the same grid (its distance fields are
+        computed once per plan step, whoever asks)."""
+        last = LocalGrid._last
+        if last is not None and last[0] is obs:
+            return last[1]
+        grid = cls(obs.o_map, obs.map_origin_ned_m, obs.map_res_m)
+        LocalGrid._last = (obs, grid)
+        return grid
 
     # -- geometry ----------------------------------------------------------------------------------------------
     def to_cell(self, xy: np.ndarray) -> np.ndarray:

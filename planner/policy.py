@@ -161,8 +161,6 @@ class DTPlanner:
         self._sym_latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
         self._last_latent: np.ndarray | None = None
-        self._grid_obs: Observation | None = None
-        self._grid_cached: LocalGrid | None = None
         self._checked_for: tuple[Trajectory, tuple[np.ndarray, np.ndarray]] | None = None
         self.last_symmetry = 0
         """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
@@ -255,7 +253,7 @@ class DTPlanner:
         clear; near an obstacle the plan slides along its side (docs/decisions.md D30)."""
         if self.cfg.min_clearance_m <= 0:
             return None
-        grid = self._grid(obs)
+        grid = LocalGrid.from_observation(obs)
         tau = np.linspace(0.0, traj.duration_s, 11)[1:]
         head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
         want = self.cfg.min_clearance_m + self.cfg.repair_margin_m
@@ -317,12 +315,6 @@ class DTPlanner:
                 best, best_d, self.last_symmetry = traj, d, i
         return best
 
-    def _grid(self, obs: Observation) -> LocalGrid:
-        """The observation's clearance grid, built once however many plans (retries) are checked against it."""
-        if self._grid_obs is not obs:
-            self._grid_obs, self._grid_cached = obs, LocalGrid.from_observation(obs)
-        return self._grid_cached
-
     def _checked(self, traj: Trajectory, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(times after the plan's start (n,), points (n, 3)): the plan's first ``check_s`` and the fallback's
         stop after them; the view and the clearance checks of one plan share them."""
@@ -349,7 +341,7 @@ class DTPlanner:
     def _clear(self, traj: Trajectory, obs: Observation) -> bool:
         """Whether the plan's first ``check_s`` and the stop after them keep clear on the local map."""
         dt, pts = self._checked(traj, obs)
-        d = self._grid(obs).distance(pts[:, :2])
+        d = LocalGrid.from_observation(obs).distance(pts[:, :2])
         if d[0] <= 0.0:  # the map puts the vehicle inside an obstacle: no plan from here is known to be safe
             return False
         if d.min() >= self.cfg.min_clearance_m:

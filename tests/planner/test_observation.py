@@ -40,3 +40,18 @@ def test_wrong_map_shape_is_an_error_naming_the_expected_shape():
     with pytest.raises(ValueError, match=r"\(100, 100, 10\)"):
         build_observation(0.0, np.zeros((10, 10, 10)), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3),
                           np.ones(3), cfg)
+
+
+def test_one_observation_gets_one_clearance_grid():
+    import dataclasses
+
+    from planner.localgrid import LocalGrid
+    from sim.scenes import observe, scene
+    from sim.world import cylinder
+
+    obs = observe(scene([cylinder((12.0, 10.0), 0.4, 4.0)]), (10.0, 10.0, -1.5))
+    grid = LocalGrid.from_observation(obs)
+    assert LocalGrid.from_observation(obs) is grid  # the planner, its retries and the fallback share it
+    moved = dataclasses.replace(obs, o_map=np.zeros_like(obs.o_map))
+    assert LocalGrid.from_observation(moved) is not grid
+    assert LocalGrid.from_observation(moved).distance(np.array([[11.0, 10.0]]))[0] > 100  # its own map
