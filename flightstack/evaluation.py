@@ -224,7 +224,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "progress_mean": round(float(np.mean([r["progress"] for r in rs])), 4),
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
                              "no_plan_frac_all": round(float(np.mean([r["no_plan_frac"] for r in rs])), 4),
-                             "repaired_frac_all": round(float(np.mean([r.get("repaired_frac", 0.0) for r in rs])), 4),
+                             "repaired_frac_all": round(float(np.mean([r["repaired_frac"] for r in rs])), 4),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4)}
         for key in SUMMARY_KEYS:
             vals = [r[key] for r in ok if r.get(key) is not None]

@@ -127,7 +127,7 @@ def _progress_md(results: dict[str, Any], order: list[str]) -> list[str]:
         for suite, v in sorted(results["summary"].get(lab, {}).items()):
             lines.append(f"| {display_name(lab)} | {suite} | {v['episodes']} | {v['successes']} | {v['collisions']} "
                          f"| {100 * v['progress_mean']:.0f} % | {v['flight_dist_all_m']:.1f} "
-                         f"| {100 * v['no_plan_frac_all']:.0f} % | {100 * v.get('repaired_frac_all', 0.0):.0f} % |")
+                         f"| {100 * v['no_plan_frac_all']:.0f} % | {100 * v['repaired_frac_all']:.0f} % |")
     return lines
 
 
