@@ -31,6 +31,7 @@ dt:
   n_head: 4
   context_len: 10
   dropout: 0.1
+  action_modes: 1           # >1: that many tanh actions + mode logits, winner-take-all (docs/decisions.md D32)
 dt_train:
   steps: 20000
   batch: 64
@@ -39,3 +40,5 @@ dt_train:
   warmup_steps: 1000
   grad_clip: 0.25
   val_every: 500
+  wta_eps: 0.05             # with action_modes > 1: every mode's share of each label's loss
+  mode_weight: 0.01         #   and the weight of the mode classifier's cross-entropy

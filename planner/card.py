@@ -52,6 +52,13 @@ def expected_inputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
                    "action": [1, k, card["action_dim"]], "mask": [1, k]}}
 
 
+def expected_outputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
+    """The output names and shapes each graph must declare. Cards before ``action_modes`` had one mode."""
+    k, m, a = card["context_len"], int(card.get("action_modes", 1)), card["action_dim"]
+    dt = {"action_pred": [1, k, a]} if m == 1 else {"action_pred": [1, k, m, a], "mode_logits": [1, k, m]}
+    return {"encoder": {"latent": [1, card["latent_dim"]]}, "dt": dt}
+
+
 def load_card(model_dir: Path | str, check_graphs: bool = True) -> ModelCard:
     """Read and validate ``model_dir/card.json``; raises :class:`CardError` naming the problem."""
     root = Path(model_dir)
@@ -89,7 +96,9 @@ def _check_graphs(card: ModelCard) -> None:
             sess = ort.InferenceSession(str(card.path(which)), providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types for corrupt graphs
             raise CardError(f"{card.path(which)}: not a loadable ONNX graph ({exc})") from None
-        declared = {i.name: list(i.shape) for i in sess.get_inputs()}
-        if declared != inputs:
-            raise CardError(f"{card.root / CARD_FILE}: {card.path(which).name} declares inputs {declared}, "
-                            f"the card implies {inputs}")
+        for kind, want, got in (("inputs", inputs, sess.get_inputs()),
+                                ("outputs", expected_outputs(card.data)[which], sess.get_outputs())):
+            declared = {i.name: list(i.shape) for i in got}
+            if declared != want:
+                raise CardError(f"{card.root / CARD_FILE}: {card.path(which).name} declares {kind} {declared}, "
+                                f"the card implies {want}")

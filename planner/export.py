@@ -46,9 +46,11 @@ def parity(enc: MapEncoder, model: DecisionTransformer, enc_path: Path, dt_path:
         for o_map, dt_in in samples:
             ref = enc(torch.from_numpy(o_map)).numpy()
             err_enc = max(err_enc, float(np.abs(s_enc.run(None, {"o_map": o_map})[0] - ref).max()))
-            ref = model(*(torch.from_numpy(a) for a in dt_in)).numpy()
-            got = s_dt.run(None, dict(zip(DT_INPUTS, dt_in)))[0]
-            err_dt = max(err_dt, float(np.abs(got - ref).max()))
+            ref = model(*(torch.from_numpy(a) for a in dt_in))
+            ref = (ref,) if isinstance(ref, torch.Tensor) else ref  # (actions,) or (actions, mode logits)
+            got = s_dt.run(None, dict(zip(DT_INPUTS, dt_in)))
+            for r, g in zip(ref, got, strict=True):
+                err_dt = max(err_dt, float(np.abs(g - r.numpy()).max()))
     return {"encoder_max_abs_err": err_enc, "dt_max_abs_err": err_dt}
 
 
@@ -78,7 +80,8 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
     example_map = data.maps(np.array([tr[0]]))
     _export(enc, (torch.from_numpy(example_map),), enc_path, ["o_map"], ["latent"])
     example = tuple(torch.from_numpy(a) for a in dt_example(data, latents, norm, int(tr[0]), k, cfg.context_actions))
-    _export(model, example, dt_path, list(DT_INPUTS), ["action_pred"])
+    modes = model.cfg.action_modes
+    _export(model, example, dt_path, list(DT_INPUTS), ["action_pred"] + (["mode_logits"] if modes > 1 else []))
     rng = np.random.default_rng(cfg.seed)
     picks = rng.choice(data.n_steps, size=min(16, data.n_steps), replace=False)
     samples = [(data.maps(np.array([i])), dt_example(data, latents, norm, int(i), k, cfg.context_actions))
@@ -94,7 +97,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
         "onnx_sha256": {"encoder": sha256_of(enc_path), "dt": sha256_of(dt_path)},
         "obs_shape": list(data.obs_shape), "map_res_m": float(training.get("map_res_m", 0.1)),
         "latent_dim": cfg.ae.latent_dim, "context_len": k, "target_dim": cfg.dt.target_dim,
-        "action_dim": cfg.dt.action_dim,
+        "action_dim": cfg.dt.action_dim, "action_modes": modes,
         "action_norm": {"horizon_s": norm.horizon_s, "length_m": norm.action_length_m,
                         "scale": norm.action_scale.tolist(), "layout": "a3,a4,a5 for x, then y, then z"},
         "target_norm": {"mean": norm.target_mean.tolist(), "std": norm.target_std.tolist()},

@@ -99,6 +99,10 @@ class DTRuntimeConfig:
     time limit (docs/decisions.md D30)."""
     repair_margin_m: float = field(default=0.05, metadata={"min": 0.0, "max": 0.5})
     """How far past ``min_clearance_m`` a repair pushes the plan's samples."""
+    mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
+    """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
+    plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less
+    than this probability are not tried. A one-mode model has nothing to try."""
     symmetric_retries: bool = True
     """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
     other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer
@@ -168,6 +172,8 @@ class DTPlanner:
         """Whether the last step restarted the context (``restart_withheld``)."""
         self.last_repaired = False
         """Whether the last plan was the DT's pushed out of the clearance floor (``repair_iters``)."""
+        self.last_mode = 0
+        """Which of the DT's modes, by rank (0: its most likely), gave the last plan (``mode_min_prob``)."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; an unchanged map (hovering, a stale camera) reuses the last latent."""
@@ -188,6 +194,7 @@ class DTPlanner:
         target = self.norm.target_in(raw)
         rtg_in = float(self.norm.rtg_in(self.rtg))
         self._ctx.append((rtg_in, latent, target, np.zeros(9, np.float32), self._last_map, raw))
+        self.last_mode = 0
         traj, self.last_reject = self._ask(obs)
         if traj is None:
             self._ctx.pop()  # a bad output must not become context for the next step
@@ -274,14 +281,21 @@ class DTPlanner:
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
         """The DT's answer to the context as it stands, checked: (plan, None) if it may fly, (plan, why not),
         or (None, 'non_finite'). Cards that feed past actions keep the answer in the newest context step."""
-        pred = self._predict()
-        if pred is None:
+        modes = self._predict()
+        if modes is None:
             return None, "non_finite"
         if self._context_actions:
             r, z, t, _, key, raw = self._ctx[-1]
-            self._ctx[-1] = (r, z, t, pred.astype(np.float32), key, raw)
-        traj = self._trajectory(self.norm.action_out(pred), obs)
-        return traj, self._check(traj, obs)
+            self._ctx[-1] = (r, z, t, modes[0].astype(np.float32), key, raw)
+        first = None
+        for rank, pred in enumerate(modes):
+            traj = self._trajectory(self.norm.action_out(pred), obs)
+            reject = self._check(traj, obs)
+            if reject is None:
+                self.last_mode = rank
+                return traj, None
+            first = first or (traj, reject)
+        return first
 
     def _symmetric_retry(self, obs: Observation) -> Trajectory | None:
         """The DT asked under each other plane symmetry (``symmetric_retries``): the passing plan that ends
@@ -303,16 +317,15 @@ class DTPlanner:
                     self._sym_latents[(i, key)] = self._enc.run(None, {"o_map": x})[0][0]
                 ctx.append((r, self._sym_latents[(i, key)], self.norm.target_in(transform_xy(raw[None], m[None])[0]),
                             a))
-            pred = self._predict(ctx)
-            if pred is None:
-                continue
-            traj = self._trajectory(transform_actions(self.norm.action_out(pred)[None], m.T[None])[0], obs)
-            if self._check(traj, obs) is not None:
-                continue
-            d = float(np.linalg.norm(traj.sample(np.array([obs.stamp_s + traj.duration_s]))[0]
-                                     - obs.local_target_ned_m))
-            if d < best_d:
-                best, best_d, self.last_symmetry = traj, d, i
+            modes = self._predict(ctx)
+            for pred in () if modes is None else modes:
+                traj = self._trajectory(transform_actions(self.norm.action_out(pred)[None], m.T[None])[0], obs)
+                if self._check(traj, obs) is None:
+                    d = float(np.linalg.norm(traj.sample(np.array([obs.stamp_s + traj.duration_s]))[0]
+                                             - obs.local_target_ned_m))
+                    if d < best_d:
+                        best, best_d, self.last_symmetry = traj, d, i
+                    break  # this copy's most likely passing mode
         return best
 
     def _checked(self, traj: Trajectory, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
@@ -350,6 +363,8 @@ class DTPlanner:
         return bool(d.min() >= d[0] - self.cfg.dip_m and np.all(d[late] >= d[0] - 1e-6))
 
     def _predict(self, ctx: list | None = None) -> np.ndarray | None:
+        """The DT's raw network actions for the newest step, (M, 9) most likely first (M = 1 for a one-mode
+        model; modes under ``mode_min_prob`` left out), or None if any is not finite."""
         ctx = list(self._ctx) if ctx is None else ctx
         k, n = self.k, len(ctx)
         rtg = np.zeros((1, k, 1), np.float32)
@@ -360,6 +375,14 @@ class DTPlanner:
         for i, (r, z, t, a, *_) in enumerate(ctx):
             j = k - n + i  # left padding: the newest step is always last
             rtg[0, j, 0], lat[0, j], tgt[0, j], act[0, j], mask[0, j] = r, z, t, a, 1.0
-        out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})[0]
-        pred = out[0, -1]
-        return pred if np.all(np.isfinite(pred)) else None
+        out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})
+        modes = out[0][0, -1].reshape(-1, out[0].shape[-1])
+        if len(out) > 1:  # several modes: order by the DT's logits
+            logits = out[1][0, -1].astype(np.float64)
+            if not np.all(np.isfinite(logits)):
+                return None
+            p = np.exp(logits - logits.max())
+            p /= p.sum()
+            order = np.argsort(-p, kind="stable")
+            modes = modes[order[(p[order] >= self.cfg.mode_min_prob) | (np.arange(len(p)) == 0)]]
+        return modes if np.all(np.isfinite(modes)) else None

@@ -56,6 +56,12 @@ class DTTrainConfig:
     warmup_steps: int = field(default=1000, metadata={"min": 0})
     grad_clip: float = field(default=0.25, metadata={"min": 0.0})
     val_every: int = field(default=500, metadata={"min": 1})
+    wta_eps: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
+    """With several action modes: each label trains its nearest mode with weight 1 − eps and every mode with eps,
+    so that no mode is left untrained (the relaxed winner-take-all)."""
+    mode_weight: float = field(default=0.01, metadata={"min": 0.0})
+    """Weight of the mode classifier's cross-entropy (its target: the nearest mode). The action MSE is ~5e-3 and
+    its gradients ~1e-2 per coefficient, the cross-entropy's ~1 per logit; 0.01 keeps them comparable."""
 
 
 @dataclass(frozen=True)
@@ -209,6 +215,29 @@ def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
     return tuple(torch.from_numpy(a) for a in window_inputs(*args, **kw))
 
 
+def dt_loss(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor], act: torch.Tensor, w: torch.Tensor,
+            tc: DTTrainConfig) -> torch.Tensor:
+    """Action MSE over the weighted steps; with several modes (``out`` = (actions (B,K,M,9), logits (B,K,M))),
+    the relaxed winner-take-all MSE plus the classifier's cross-entropy towards the nearest mode."""
+    total = w.sum().clamp(min=1.0)
+    if isinstance(out, torch.Tensor):
+        return (((out - act) ** 2).mean(-1) * w).sum() / total
+    pred, logits = out
+    err = ((pred - act[:, :, None]) ** 2).mean(-1)  # (B, K, M)
+    best = err.argmin(-1)
+    mse = (1 - tc.wta_eps) * err.gather(-1, best[..., None])[..., 0] + tc.wta_eps * err.mean(-1)
+    ce = F.cross_entropy(logits.flatten(0, 1), best.flatten(), reduction="none").reshape(w.shape)
+    return ((mse + tc.mode_weight * ce) * w).sum() / total
+
+
+def chosen_action(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """The action the runtime flies first: the only one, or the mode with the highest logit (B, K, 9)."""
+    if isinstance(out, torch.Tensor):
+        return out
+    pred, logits = out
+    return pred.gather(2, logits.argmax(-1)[..., None, None].expand(-1, -1, 1, pred.shape[-1]))[:, :, 0]
+
+
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
              cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray) -> tuple[DecisionTransformer, list[dict]]:
     """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label."""
@@ -231,8 +260,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k,
                                                        cfg.context_actions, rng.integers(0, len(mats), tc.batch),
                                                        mats)
-        pred = model(rtg, lat, tgt, shown, mask)
-        loss = (((pred - act) ** 2).mean(-1) * w).sum() / w.sum().clamp(min=1.0)
+        loss = dt_loss(model(rtg, lat, tgt, shown, mask), act, w, tc)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -264,9 +292,15 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
         return {}
     ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
     rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, context_actions)
-    pred = model(rtg, lat, tgt, shown, mask)
-    return {"val": float((((pred - act) ** 2).mean(-1) * w).sum() / w.sum().clamp(min=1.0)),
-            "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
+    out = model(rtg, lat, tgt, shown, mask)
+    pred = chosen_action(out)
+    val = {"val": float((((pred - act) ** 2).mean(-1) * w).sum() / w.sum().clamp(min=1.0)),
+           "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
+    if not isinstance(out, torch.Tensor):  # the nearest mode's error, and how often the classifier picks it
+        err = ((out[0] - act[:, :, None]) ** 2).mean(-1)
+        val["val_nearest_mode"] = float((err.min(-1).values * w).sum() / w.sum().clamp(min=1.0))
+        val["val_mode_hit"] = float((((err.argmin(-1) == out[1].argmax(-1)).float()) * w).sum() / w.sum())
+    return val
 
 
 def plot_losses(history: list[dict], title: str, path: Path) -> None:

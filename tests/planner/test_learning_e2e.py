@@ -11,35 +11,6 @@ from flightstack.cli import main
 from planner.card import CardError, load_card
 from planner.dataset import decode, load_manifest, trajectory_files
 
-TINY_TRAIN = """
-seed: 0
-n_step: 2
-val_fraction: 0.3
-checkpoint_every: 10
-ae: {channels: [4, 8, 8], latent_dim: 16}
-ae_train: {steps: 12, batch: 8, val_every: 6}
-dt: {embed_dim: 32, n_layer: 1, n_head: 2, context_len: 4}
-dt_train: {steps: 16, batch: 8, warmup_steps: 4, val_every: 8}
-"""
-TINY_COLLECT = """
-per_world: 2
-experts: [ego, medial]
-"""
-
-
-@pytest.fixture(scope="module")
-def model(tmp_path_factory):
-    root = tmp_path_factory.mktemp("learn")
-    (root / "train.yaml").write_text(TINY_TRAIN)
-    (root / "collect.yaml").write_text(TINY_COLLECT)
-    data = root / "data"
-    assert main(["collect", "--suite", "grid,random", "--trajectories", "4", "--out", str(data), "--workers", "2",
-                 "--sensing", "oracle", "--config", str(root / "collect.yaml"), "--no-progress"]) == 0
-    out = root / "model"
-    assert main(["train", "--data", str(data), "--out", str(out), "--config", str(root / "train.yaml"),
-                 "--no-progress"]) == 0
-    return root, data, out
-
 
 def test_collect_writes_records_and_a_manifest(model):
     _, data, _ = model
