@@ -34,6 +34,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--out", required=True, help="model directory, e.g. models/NAME")
     tr.add_argument("--config", default=None, help="training YAML (default config/train.yaml)")
     tr.add_argument("--n-step", default=None, help="override the config's N-step RTG: N, or 'episode' (ablation)")
+    tr.add_argument("--init-from", default=None, metavar="MODEL_DIR",
+                    help="fine-tune: reuse this model's encoder and normalization, start the DT from its weights")
     tr.add_argument("--no-progress", action="store_true")
 
 
@@ -96,9 +98,20 @@ def cmd_train(args: argparse.Namespace) -> int:
             cfg = dataclasses.replace(cfg, n_step=int(args.n_step))
         else:
             raise LearnUsageError(f"--n-step: expected a positive integer or 'episode', got {args.n_step!r}")
+    init_from = None
+    if args.init_from is not None:
+        init_from = Path(args.init_from)
+        if not (init_from / "torch_weights.pt").exists():
+            raise LearnUsageError(f"--init-from {init_from}: no torch_weights.pt (a model directory made by "
+                                  "`flightstack train`)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    result = train(data, out, cfg, progress=not args.no_progress)
+    try:
+        result = train(data, out, cfg, progress=not args.no_progress, init_from=init_from)
+    except ValueError as exc:
+        if init_from is None:
+            raise
+        raise LearnUsageError(str(exc)) from None
     card = result.pop("card")
     print(json.dumps({"model": str(out), "train_wall_s": result["train_wall_s"], "rtg_range": card["rtg_range"],
                       "rtg_default": card["rtg_default"], "parity": card["parity"],

@@ -90,6 +90,12 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
                                random_samples(data.obs_shape, k, cfg.ae.latent_dim, 8, cfg.seed)),
               "dataset": parity(enc, model, enc_path, dt_path, samples)}
     rtg_user = data.rtg_raw[tr] / norm.rtg_scale
+    rtg_range = [round(float(rtg_user.min()), 4), round(float(rtg_user.max()), 4)]
+    rtg_default = round(float(np.median(rtg_user)), 4)
+    source = training.get("init_from")
+    if source:  # fine-tuned: it has seen its source's data too, and its RTG knob keeps the source's default
+        rtg_range = [min(rtg_range[0], source["rtg_range"][0]), max(rtg_range[1], source["rtg_range"][1])]
+        rtg_default = source["rtg_default"]
     card = {
         "format": CARD_FORMAT,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -105,8 +111,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
         "rtg_units": f"N-step return in occupied cells within delta, divided by {norm.rtg_scale:g}",
         "n_step": cfg.n_step if cfg.n_step is not None else "episode", "horizon_s": norm.horizon_s,
         "reward_timing": cfg.reward_timing, "context_actions": cfg.context_actions, "action_label": cfg.action_label,
-        "rtg_range": [round(float(rtg_user.min()), 4), round(float(rtg_user.max()), 4)],
-        "rtg_default": round(float(np.median(rtg_user)), 4),
+        "rtg_range": rtg_range, "rtg_default": rtg_default,
         "data_digest": data.digest, "parity": checks, "train_config": to_dict(cfg), "training": training,
         "evaluation": None,
     }

@@ -8,6 +8,7 @@ Training only: imports torch.
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -239,10 +240,14 @@ def chosen_action(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor]) -> torc
 
 
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
-             cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray) -> tuple[DecisionTransformer, list[dict]]:
-    """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label."""
+             cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray,
+             init: DecisionTransformer | None = None) -> tuple[DecisionTransformer, list[dict]]:
+    """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label; from
+    ``init``'s weights if given (:func:`init_dt_from`)."""
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
+    if init is not None:
+        init_dt_from(model, init, cfg.seed)
     tc = cfg.dt_train
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / max(tc.warmup_steps, 1)))
@@ -279,6 +284,35 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     bar.close()
     model.eval()
     return model, history
+
+
+@torch.no_grad()
+def init_dt_from(model: DecisionTransformer, source: DecisionTransformer, seed: int, noise: float = 1e-2) -> None:
+    """Copy ``source``'s weights into ``model``; where ``model`` has more action modes, each mode starts as the
+    source's head plus a little noise (so that winner-take-all can pull them apart) and the mode logits at 0."""
+    own = model.state_dict()
+    src = source.state_dict()
+    for name, value in src.items():
+        if name.startswith(("head.", "mode_head.")):
+            continue
+        if name not in own or own[name].shape != value.shape:
+            raise ValueError(f"--init-from: the source DT's {name} has shape {tuple(value.shape)}, this config's "
+                             f"{tuple(own[name].shape) if name in own else 'none'}")
+        own[name] = value.clone()
+    m, ms = model.cfg.action_modes, source.cfg.action_modes
+    if ms not in (1, m):
+        raise ValueError(f"--init-from: the source DT has {ms} action modes; start from one mode or as many")
+    gen = torch.Generator().manual_seed(seed)
+    for part in ("weight", "bias"):
+        w = src[f"head.{part}"]
+        if ms == 1 and m > 1:
+            w = w.repeat(m, *([1] * (w.dim() - 1)))
+            w = w + noise * w.abs().mean() * torch.randn(w.shape, generator=gen)
+        own[f"head.{part}"] = w.clone()
+        if m > 1:
+            own[f"mode_head.{part}"] = src[f"mode_head.{part}"].clone() if ms == m else torch.zeros_like(
+                own[f"mode_head.{part}"])
+    model.load_state_dict(own)
 
 
 @torch.no_grad()
@@ -333,8 +367,37 @@ def set_cpu_mode(cfg: TrainConfig) -> None:
     torch.set_num_threads(cfg.threads)
 
 
-def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
-    """Both phases, then ONNX export and the model card. Returns the training summary."""
+def _source_model(init_from: Path, cfg: TrainConfig) -> tuple[MapEncoder, DecisionTransformer, Normalization,
+                                                                  dict[str, Any]]:
+    """The model to start from (``--init-from``): its frozen encoder, its DT, its normalization and its card,
+    checked against this run's config."""
+    from flightstack.config import to_dict
+    from planner.card import load_card
+    from planner.export import load_torch_model
+
+    card = load_card(init_from, check_graphs=False)
+    enc, dt = load_torch_model(init_from)
+    want_n = cfg.n_step if cfg.n_step is not None else "episode"
+    if card["n_step"] != want_n:
+        raise ValueError(f"--init-from {init_from}: trained with n_step {card['n_step']}, this config has {want_n}")
+    src_ae = card["train_config"]["ae"]
+    if src_ae != to_dict(cfg.ae):
+        raise ValueError(f"--init-from {init_from}: its autoencoder config {src_ae} differs from this config's "
+                         f"{to_dict(cfg.ae)}")
+    n = card.data
+    norm = Normalization(np.asarray(n["target_norm"]["mean"], float), np.asarray(n["target_norm"]["std"], float),
+                         float(n["action_norm"]["length_m"]), np.asarray(n["action_norm"]["scale"], float),
+                         float(n["action_norm"]["horizon_s"]), float(n["rtg_scale"]), float(n["rtg_norm"]))
+    for p in enc.parameters():
+        p.requires_grad_(False)
+    return enc, dt, norm, card.data
+
+
+def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True,
+          init_from: Path | None = None) -> dict[str, Any]:
+    """Both phases, then ONNX export and the model card. Returns the training summary. With ``init_from`` (a
+    model directory) phase 1 is skipped: its encoder is reused as it is, its normalization kept, and the DT
+    starts from its weights (fine-tuning; more action modes start as copies of its head)."""
     from planner.export import export_model
 
     set_cpu_mode(cfg)
@@ -348,13 +411,22 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
         raise ValueError(f"{data_dir}: no training steps left after the validation split")
     mats = symmetries() if cfg.augment else symmetries()[:1]
     res_m = float(load_manifest(data_dir)["settings"]["sim"]["observation"]["res_m"])
-    enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, mats, res_m)
+    source, init = None, None
+    if init_from is not None:
+        enc, init, norm, source = _source_model(Path(init_from), cfg)
+        ae_hist = []
+    else:
+        enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, mats, res_m)
     t1 = time.perf_counter()
     latents = encode_all(enc, data, mats, progress=progress)
-    norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
-    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats)
+    if source is None:
+        norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
+    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init)
     t2 = time.perf_counter()
-    plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")
+    if ae_hist:
+        plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")
+    elif (Path(init_from) / "loss_autoencoder.png").exists():  # the encoder's own curve
+        shutil.copy(Path(init_from) / "loss_autoencoder.png", out / "loss_autoencoder.png")
     plot_losses(dt_hist, "phase 2: decision transformer (action MSE)", out / "loss_dt.png")
     rtg_user = data.rtg_raw[tr] / cfg.rtg_scale
     summary = {"map_res_m": res_m,
@@ -362,6 +434,10 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True) ->
                "worlds": len(set(data.world_key)), "ae_wall_s": round(t1 - t0, 1), "dt_wall_s": round(t2 - t1, 1),
                "ae_final": ae_hist[-1] if ae_hist else None, "dt_final": dt_hist[-1] if dt_hist else None,
                "rtg_percentiles": {p: round(float(np.percentile(rtg_user, p)), 3) for p in (1, 5, 25, 50, 75, 95, 99)}}
+    if source is not None:
+        summary["init_from"] = {"model": str(init_from), "data_digest": source["data_digest"],
+                                "onnx_sha256": source["onnx_sha256"], "rtg_range": source["rtg_range"],
+                                "rtg_default": source["rtg_default"]}
     card = export_model(enc, model, norm, data, tr, latents[0], cfg, out, summary)
     summary["train_wall_s"] = round(time.perf_counter() - t0, 1)
     (out / "train_log.json").write_text(json.dumps({"summary": summary, "ae": ae_hist, "dt": dt_hist}, indent=1))

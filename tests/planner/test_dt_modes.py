@@ -156,3 +156,41 @@ def test_where_experts_go_either_way_one_mode_learns_their_mean_and_two_learn_bo
         pred, logits = out
         np.testing.assert_allclose(sorted(pred[0, 0, :, 3].tolist()), [-0.6, 0.6], atol=0.1)  # both sides
         assert abs(float(torch.softmax(logits[0, 0], -1)[0]) - 0.5) < 0.15  # about as likely
+
+
+def test_fine_tuning_starts_from_the_source_model_in_every_mode(model, capsys):
+    from planner.export import load_torch_model
+
+    root, data, out = model
+    cfg = root / "train_ft.yaml"
+    # lr 0: the fine-tune is its starting point, so it must answer as its source does, in all 3 modes
+    cfg.write_text((root / "train.yaml").read_text()
+                   .replace("context_len: 4}", "context_len: 4, action_modes: 3}")
+                   .replace("val_every: 8}", "val_every: 8, lr: 0.0}"))
+    ft = root / "model_ft"
+    assert main(["train", "--data", str(data), "--out", str(ft), "--config", str(cfg), "--init-from", str(out),
+                 "--no-progress"]) == 0
+    src_enc, src_dt = load_torch_model(out)
+    enc, dt = load_torch_model(ft)
+    for a, b in zip(src_enc.state_dict().values(), enc.state_dict().values(), strict=True):
+        assert torch.equal(a, b)  # phase 1 skipped: the source's encoder as it is
+    card, src_card = load_card(ft), load_card(out)
+    assert card["training"]["init_from"]["data_digest"] == src_card["data_digest"]
+    assert card["target_norm"] == src_card["target_norm"] and card["rtg_norm"] == src_card["rtg_norm"]
+    assert card["rtg_default"] == src_card["rtg_default"]
+    rng = np.random.default_rng(1)
+    k = src_card["context_len"]
+    x = (torch.from_numpy(rng.normal(size=(2, k, 1)).astype(np.float32)),
+         torch.from_numpy(rng.normal(size=(2, k, 16)).astype(np.float32)),
+         torch.from_numpy(rng.normal(size=(2, k, 12)).astype(np.float32)), torch.zeros(2, k, 9), torch.ones(2, k))
+    with torch.no_grad():
+        want = src_dt(*x)
+        pred, logits = dt(*x)
+    assert float((pred - want[:, :, None]).abs().max()) < 0.05  # every mode near the source's one answer
+    assert float(logits.abs().max()) == 0.0
+    bad = root / "train_bad.yaml"
+    bad.write_text((root / "train.yaml").read_text().replace("latent_dim: 16", "latent_dim: 32"))
+    capsys.readouterr()
+    assert main(["train", "--data", str(data), "--out", str(root / "model_bad"), "--config", str(bad),
+                 "--init-from", str(out), "--no-progress"]) == 2
+    assert "autoencoder config" in capsys.readouterr().err
