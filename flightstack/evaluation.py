@@ -91,6 +91,9 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row["no_plan_frac"] = round(row["no_plan_steps"] / max(row["n_plans"], 1), 4)
     row["repaired_steps"] = sum(1 for e in log.events if e["kind"] == "repaired")
     row["repaired_frac"] = round(row["repaired_steps"] / max(row["n_plans"], 1), 4)
+    # Steps that flew a mode other than the DT's most likely (several-mode models, D32).
+    row["other_mode_steps"] = sum(1 for e in log.events if e["kind"] == "other_mode")
+    row["other_mode_frac"] = round(row["other_mode_steps"] / max(row["n_plans"], 1), 4)
     name = episode_name(job.suite, job.seed, job.label)
     row["episode_file"] = f"episodes/{name}.json"
     doc = {"planner": job.planner, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
@@ -225,6 +228,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
                              "no_plan_frac_all": round(float(np.mean([r["no_plan_frac"] for r in rs])), 4),
                              "repaired_frac_all": round(float(np.mean([r["repaired_frac"] for r in rs])), 4),
+                             "other_mode_frac_all": round(float(np.mean([r["other_mode_frac"] for r in rs])), 4),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4)}
         for key in SUMMARY_KEYS:
             vals = [r[key] for r in ok if r.get(key) is not None]

@@ -111,6 +111,8 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
             traj = new
             if getattr(planner, "last_repaired", False):
                 log.event(state.stamp_s, "repaired")
+            if getattr(planner, "last_mode", 0):
+                log.event(state.stamp_s, "other_mode", rank=int(planner.last_mode))
         if on_step is not None:
             on_step(obs, new, state)
         # Setpoints for this plan period, sampled at the setpoint rate (held between samples, as PX4 does).

@@ -37,6 +37,10 @@ class ScheduledRTG:
     def last_repaired(self) -> bool:
         return self.inner.last_repaired
 
+    @property
+    def last_mode(self) -> int:
+        return self.inner.last_mode
+
     def plan(self, obs: Observation) -> Trajectory | None:
         if self._t0 is None:
             self._t0 = obs.stamp_s

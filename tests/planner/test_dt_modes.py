@@ -194,3 +194,24 @@ def test_fine_tuning_starts_from_the_source_model_in_every_mode(model, capsys):
     assert main(["train", "--data", str(data), "--out", str(root / "model_bad"), "--config", str(bad),
                  "--init-from", str(out), "--no-progress"]) == 2
     assert "autoencoder config" in capsys.readouterr().err
+
+
+def test_flights_log_the_steps_that_flew_another_mode():
+    from planner.experts.ego import EgoPlanner
+    from planner.observation import ObservationConfig
+    from planner.rollout import EpisodeConfig, fly
+    from sim import scenes
+    from sim.dynamics import DynamicsConfig
+    from sim.oracle import OracleSensing
+
+    class Alternating(EgoPlanner):  # as a several-mode DT whose second mode flies every other step
+        def plan(self, obs):
+            self.last_mode = 1 - getattr(self, "last_mode", 1)
+            return super().plan(obs)
+
+    world = scenes.scene([], (10.0, 10.0, -1.5), (16.0, 10.0, -1.5))
+    cfg = ObservationConfig()
+    log = fly(world, Alternating(), OracleSensing(world, cfg), cfg, EpisodeConfig(time_limit_s=5.0), DynamicsConfig())
+    marked = [e for e in log.events if e["kind"] == "other_mode"]
+    assert len(log.plan_ms) >= 8 and len(marked) == len(log.plan_ms) // 2
+    assert all(e["rank"] == 1 for e in marked)
