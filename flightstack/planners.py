@@ -6,11 +6,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flightstack.config import CONFIG_DIR, load
+from planner.dt_runtime import DTRuntimeConfig
 from planner.experts.ego import SAFE_EGO_CONFIG, EgoConfig, EgoPlanner
 from planner.experts.medial import MedialConfig, MedialPlanner
 from planner.experts.vigo import VigoConfig, VigoPlanner
 from planner.observation import ObservationConfig
-from planner.policy import DTRuntimeConfig
 from planner.protocol import Planner
 from planner.rollout import MapSource
 from sim.world import World

@@ -1,5 +1,6 @@
 """A several-mode action head (D32): its loss, its export and card, and how the onboard planner uses the modes."""
 
+import dataclasses
 import json
 import shutil
 
@@ -81,21 +82,22 @@ def test_a_several_mode_model_flies(modal):
 
 
 class _Modes:
-    """An ONNX session stand-in with two modes: the likelier 1 m straight ahead (+x), the other 1 m to the right
-    (+y), with probabilities ``p`` and 1 − ``p``."""
+    """An ONNX session stand-in with one mode per end point (1 m moves from rest; default: straight ahead (+x),
+    then to the right (+y)), with probabilities ``p``."""
 
-    def __init__(self, norm, p):
+    def __init__(self, norm, p, ends=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))):
         from planner import quintic
 
         head = quintic.head_from_state(np.zeros(3), np.zeros(3), np.zeros(3))
-        ahead, right = (quintic.solve_boundary(head, np.array(e), np.zeros(3), np.zeros(3), 2.0).reshape(-1)
-                        for e in ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
-        self.modes = np.stack([norm.action_in(ahead), norm.action_in(right)]).astype(np.float32)
-        self.logits = np.log(np.array([p, 1.0 - p], np.float32))
+        self.modes = np.stack([norm.action_in(quintic.solve_boundary(head, np.array(e), np.zeros(3), np.zeros(3),
+                                                                     2.0).reshape(-1)) for e in ends])
+        p = [p, 1.0 - p] if np.isscalar(p) else p
+        self.logits = np.log(np.array(p, np.float32))
 
     def run(self, _names, feeds):
-        k = feeds["action"].shape[1]
-        return [np.broadcast_to(self.modes, (1, k, 2, 9)).copy(), np.broadcast_to(self.logits, (1, k, 2)).copy()]
+        k, m = feeds["action"].shape[1], len(self.logits)
+        return [np.broadcast_to(self.modes.astype(np.float32), (1, k, m, 9)).copy(),
+                np.broadcast_to(self.logits, (1, k, m)).copy()]
 
 
 def test_a_withheld_mode_gives_way_to_the_next_likely_one_that_passes(model):
@@ -126,6 +128,15 @@ def test_a_withheld_mode_gives_way_to_the_next_likely_one_that_passes(model):
                                            view_half_angle_deg=0.0, mode_min_prob=0.3))
     q._dt = _Modes(q.norm, 0.8)
     assert q.plan(obs) is None and q.last_reject == "unsafe"
+    # Ahead withheld, then back off (likelier) or go right: "likely" backs off, "target" goes right, which ends
+    # nearer the local target (north, beyond the wall).
+    ends, probs = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0)), [0.6, 0.25, 0.15]
+    for pick, rank, end in (("likely", 1, [-1.0, 0.0]), ("target", 2, [0.0, 1.0])):
+        r = DTPlanner(out, cfg=dataclasses.replace(alone, mode_pick=pick))
+        r._dt = _Modes(r.norm, probs, ends)
+        plan = r.plan(obs)
+        assert plan is not None and r.last_mode == rank
+        np.testing.assert_allclose((plan.sample(np.array([2.0]))[0] - obs.pos_ned_m)[:2], end, atol=1e-6)
 
 
 @pytest.mark.parametrize("modes", [1, 2])

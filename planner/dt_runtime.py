@@ -1,0 +1,73 @@
+"""The onboard DT planner's settings (``planners.yaml`` section ``dt``): the plan check, the retries and the
+repair that stand between the learned model and the vehicle. Plain data; no onnxruntime here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class DTRuntimeConfig:
+    threads: int = field(default=1, metadata={"min": 1})
+    check_s: float = field(default=1.5, metadata={"min": 0.0, "max": 10.0})
+    """How much of each plan is checked against the local map before it is returned, followed by the stop the
+    fallback would fly from there: after withheld replans the fallback keeps a plan while 1 s of it is left
+    (1.5 s of a 2 s plan at 2 Hz), then brakes. Checking the plan alone let a plan that was clear for 1.5 s
+    end in a collision during that stop (measured on a dev world)."""
+    stop_decel_m_s2: float = field(default=1.5, metadata={"min": 0.1})
+    """Mean deceleration of that stop: the fallback's (``planner.fallback.FallbackConfig.decel_m_s2``)."""
+    min_clearance_m: float = field(default=0.3, metadata={"min": 0.0})
+    """A plan that comes closer than this to a known obstacle within ``check_s`` is not returned (the fallback
+    flies instead); 0 turns the check off. When the reference is already closer (a late-seen obstacle, a
+    re-anchor), a plan is returned only if it gets out: never more than ``dip_m`` closer than where it starts,
+    and no closer at all from ``recover_s`` on. A looser rule (never ``dip_m`` closer) let a model that kept
+    pressing towards a pillar ratchet in by ``dip_m`` per replan until it collided (measured on dev worlds)."""
+    max_speed_m_s: float = field(default=1.2, metadata={"min": 0.1})
+    """A plan faster than this within ``check_s`` is not returned: the experts fly 0.8 m/s, and a model driven
+    outside its data ran away at 2–3 m/s (measured on dev worlds)."""
+    max_vertical_m: float = field(default=0.4, metadata={"min": 0.05})
+    """A plan that leaves the band of ± this about the goal's altitude within ``check_s`` is not
+    returned (one already outside may only come back): the map window is 1 m tall (10 cells) about the vehicle,
+    so beyond ±0.5 m nothing is known, and the clearance check is horizontal. Without it, out-of-data plans sank
+    replan by replan into the ground (dev worlds, with and without symmetric retries)."""
+    dip_m: float = field(default=0.02, metadata={"min": 0.0, "max": 0.2})
+    recover_s: float = field(default=0.5, metadata={"min": 0.0})
+    """The next replan (2 Hz): where each accepted plan hands over, the clearance may not have shrunk."""
+    view_half_angle_deg: float = field(default=70.0, metadata={"min": 0.0, "max": 180.0})
+    """A plan may only go where the forward camera has looked: each checked point more than ``view_free_m``
+    from the start must lie within ± this of the heading, widened by ``yaw_rate_deg_s`` for each second until
+    it is reached (the vehicle turns towards its plan meanwhile). 0 turns it off; it needs the observation's
+    heading. On the camera's map what it has not seen is free (docs/decisions.md D26)."""
+    yaw_rate_deg_s: float = field(default=45.0, metadata={"min": 0.0})
+    """How fast the heading follows the plan (PX4's MPC_YAWRAUTO_MAX default, as simulated)."""
+    view_delay_s: float = field(default=0.5, metadata={"min": 0.0, "max": 5.0})
+    """What the camera turns to shows on the map this much later (three frames at 6 fps make a cell occupied),
+    so the view widens with the yaw rate only after it. Without it, a vehicle curling round a pillar at 45°/s
+    flew into the pillar's unmapped back (dev world, docs/decisions.md D30)."""
+    view_free_m: float = field(default=0.15, metadata={"min": 0.0})
+    """Points this close to the plan's start are not held to the view (the vehicle's own cell and its edge)."""
+    restart_withheld: bool = True
+    """When the plan is withheld, the context restarts from the newest step and the DT is asked again at once
+    (the symmetric retries, if needed, then see that one-step context). Stopped in front of an obstacle, the
+    context fills with one repeated state, a history no expert flight holds, and the DT's answer repeats with
+    it; a vehicle at rest with a one-step context is how every training flight began (docs/decisions.md D25)."""
+    repair_iters: int = field(default=4, metadata={"min": 0, "max": 20})
+    """When the DT's plan, its restart and the symmetric retries are all withheld, the DT's (restarted) plan is
+    pushed out of the clearance floor, up to this many rounds, and flown if it then passes the whole check; 0 =
+    off. Without it, a vehicle stopped beside a pillar that the DT kept pressing towards stayed there until the
+    time limit (docs/decisions.md D30)."""
+    repair_margin_m: float = field(default=0.05, metadata={"min": 0.0, "max": 0.5})
+    """How far past ``min_clearance_m`` a repair pushes the plan's samples."""
+    mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
+    """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
+    plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less
+    than this probability are not tried. A one-mode model has nothing to try."""
+    mode_pick: str = field(default="likely", metadata={"choices": ("likely", "target")})
+    """When the most likely mode is withheld: fly the next most likely that passes (``likely``), or of those
+    that pass the one ending nearest the local target (``target``, as the symmetric retries choose)."""
+    symmetric_retries: bool = True
+    """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
+    other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer
+    back; of those that pass the check, fly the one ending nearest the local target. The learned model is not
+    exactly symmetric, so the copies differ, and where "straight on" is withheld one of them may go round
+    (docs/decisions.md D23). Only rejected steps pay for it (up to 7 more encoder and DT runs)."""
