@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from planner.dataset import load_manifest
 from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
+from planner.dt_objective import chosen_action, dt_loss, init_dt_from
 from planner.train_data import (
     Normalization,
     StepData,
@@ -216,29 +217,6 @@ def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
     return tuple(torch.from_numpy(a) for a in window_inputs(*args, **kw))
 
 
-def dt_loss(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor], act: torch.Tensor, w: torch.Tensor,
-            tc: DTTrainConfig) -> torch.Tensor:
-    """Action MSE over the weighted steps; with several modes (``out`` = (actions (B,K,M,9), logits (B,K,M))),
-    the relaxed winner-take-all MSE plus the classifier's cross-entropy towards the nearest mode."""
-    total = w.sum().clamp(min=1.0)
-    if isinstance(out, torch.Tensor):
-        return (((out - act) ** 2).mean(-1) * w).sum() / total
-    pred, logits = out
-    err = ((pred - act[:, :, None]) ** 2).mean(-1)  # (B, K, M)
-    best = err.argmin(-1)
-    mse = (1 - tc.wta_eps) * err.gather(-1, best[..., None])[..., 0] + tc.wta_eps * err.mean(-1)
-    ce = F.cross_entropy(logits.flatten(0, 1), best.flatten(), reduction="none").reshape(w.shape)
-    return ((mse + tc.mode_weight * ce) * w).sum() / total
-
-
-def chosen_action(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-    """The action the runtime flies first: the only one, or the mode with the highest logit (B, K, 9)."""
-    if isinstance(out, torch.Tensor):
-        return out
-    pred, logits = out
-    return pred.gather(2, logits.argmax(-1)[..., None, None].expand(-1, -1, 1, pred.shape[-1]))[:, :, 0]
-
-
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
              cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray,
              init: DecisionTransformer | None = None) -> tuple[DecisionTransformer, list[dict]]:
@@ -265,7 +243,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k,
                                                        cfg.context_actions, rng.integers(0, len(mats), tc.batch),
                                                        mats)
-        loss = dt_loss(model(rtg, lat, tgt, shown, mask), act, w, tc)
+        loss = dt_loss(model(rtg, lat, tgt, shown, mask), act, w, tc.wta_eps, tc.mode_weight)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -284,35 +262,6 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     bar.close()
     model.eval()
     return model, history
-
-
-@torch.no_grad()
-def init_dt_from(model: DecisionTransformer, source: DecisionTransformer, seed: int, noise: float = 1e-2) -> None:
-    """Copy ``source``'s weights into ``model``; where ``model`` has more action modes, each mode starts as the
-    source's head plus a little noise (so that winner-take-all can pull them apart) and the mode logits at 0."""
-    own = model.state_dict()
-    src = source.state_dict()
-    for name, value in src.items():
-        if name.startswith(("head.", "mode_head.")):
-            continue
-        if name not in own or own[name].shape != value.shape:
-            raise ValueError(f"--init-from: the source DT's {name} has shape {tuple(value.shape)}, this config's "
-                             f"{tuple(own[name].shape) if name in own else 'none'}")
-        own[name] = value.clone()
-    m, ms = model.cfg.action_modes, source.cfg.action_modes
-    if ms not in (1, m):
-        raise ValueError(f"--init-from: the source DT has {ms} action modes; start from one mode or as many")
-    gen = torch.Generator().manual_seed(seed)
-    for part in ("weight", "bias"):
-        w = src[f"head.{part}"]
-        if ms == 1 and m > 1:
-            w = w.repeat(m, *([1] * (w.dim() - 1)))
-            w = w + noise * w.abs().mean() * torch.randn(w.shape, generator=gen)
-        own[f"head.{part}"] = w.clone()
-        if m > 1:
-            own[f"mode_head.{part}"] = src[f"mode_head.{part}"].clone() if ms == m else torch.zeros_like(
-                own[f"mode_head.{part}"])
-    model.load_state_dict(own)
 
 
 @torch.no_grad()
@@ -374,20 +323,18 @@ def _source_model(init_from: Path, cfg: TrainConfig) -> tuple[MapEncoder, Decisi
     from flightstack.config import to_dict
     from planner.card import load_card
     from planner.export import load_torch_model
+    from planner.policy import normalization_from_card
 
     card = load_card(init_from, check_graphs=False)
     enc, dt = load_torch_model(init_from)
     want_n = cfg.n_step if cfg.n_step is not None else "episode"
     if card["n_step"] != want_n:
         raise ValueError(f"--init-from {init_from}: trained with n_step {card['n_step']}, this config has {want_n}")
-    src_ae = card["train_config"]["ae"]
+    src_ae = card.data.get("train_config", {}).get("ae")
     if src_ae != to_dict(cfg.ae):
         raise ValueError(f"--init-from {init_from}: its autoencoder config {src_ae} differs from this config's "
                          f"{to_dict(cfg.ae)}")
-    n = card.data
-    norm = Normalization(np.asarray(n["target_norm"]["mean"], float), np.asarray(n["target_norm"]["std"], float),
-                         float(n["action_norm"]["length_m"]), np.asarray(n["action_norm"]["scale"], float),
-                         float(n["action_norm"]["horizon_s"]), float(n["rtg_scale"]), float(n["rtg_norm"]))
+    norm = normalization_from_card(card)  # the runtime's reading of the card, so both agree
     for p in enc.parameters():
         p.requires_grad_(False)
     return enc, dt, norm, card.data

@@ -10,15 +10,14 @@ import torch
 
 from flightstack.cli import main
 from planner.card import CardError, load_card
-from planner.train import DTTrainConfig, chosen_action, dt_loss
+from planner.dt_objective import chosen_action, dt_loss
 
 
 def test_winner_take_all_trains_the_nearest_mode_and_the_classifier_towards_it():
     act = torch.zeros(1, 1, 9)
     pred = torch.stack([torch.full((9,), 0.5), torch.full((9,), 0.1)])[None, None].requires_grad_(True)  # (1,1,2,9)
     logits = torch.zeros(1, 1, 2, requires_grad=True)
-    tc = DTTrainConfig(wta_eps=0.1, mode_weight=0.5)
-    loss = dt_loss((pred, logits), act, torch.ones(1, 1), tc)
+    loss = dt_loss((pred, logits), act, torch.ones(1, 1), wta_eps=0.1, mode_weight=0.5)
     loss.backward()
     mse = ((pred.detach() - act[:, :, None]) ** 2).mean(-1)[0, 0]  # 0.25, 0.01
     expected = 0.9 * mse[1] + 0.1 * mse.mean() + 0.5 * np.log(2.0)
@@ -29,7 +28,7 @@ def test_winner_take_all_trains_the_nearest_mode_and_the_classifier_towards_it()
     assert float(logits.grad[0, 0, 1]) < 0 < float(logits.grad[0, 0, 0])  # the classifier moves to the winner
     # A one-mode output is plain MSE, as before modes existed.
     one = torch.full((1, 1, 9), 0.2)
-    assert float(dt_loss(one, act, torch.ones(1, 1), tc)) == pytest.approx(0.04, rel=1e-6)
+    assert float(dt_loss(one, act, torch.ones(1, 1), 0.1, 0.5)) == pytest.approx(0.04, rel=1e-6)
 
 
 def test_the_first_action_flown_is_the_most_likely_mode():
@@ -147,14 +146,13 @@ def test_where_experts_go_either_way_one_mode_learns_their_mean_and_two_learn_bo
     model = DecisionTransformer(DTConfig(embed_dim=16, n_layer=1, n_head=2, context_len=1, dropout=0.0,
                                          action_modes=modes), latent_dim=4)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    tc = DTTrainConfig(wta_eps=0.05, mode_weight=0.1)
     n = 64
     inputs = (torch.zeros(n, 1, 1), torch.zeros(n, 1, 4), torch.zeros(n, 1, 12), torch.zeros(n, 1, 9),
               torch.ones(n, 1))
     side = torch.zeros(n, 1, 9)
     side[:, 0, 3] = torch.where(torch.arange(n) % 2 == 0, 0.6, -0.6)  # the same state: half go left, half right
     for _ in range(400):
-        loss = dt_loss(model(*inputs), side, torch.ones(n, 1), tc)
+        loss = dt_loss(model(*inputs), side, torch.ones(n, 1), wta_eps=0.05, mode_weight=0.1)
         opt.zero_grad()
         loss.backward()
         opt.step()
