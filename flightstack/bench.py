@@ -52,8 +52,9 @@ def bench_planners(steps: int = 60, seed: int = 1000) -> dict[str, Any]:
 
 
 def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any]:
-    """``dt_step_ms``: one DT plan step (encoder + DT + quintic) in onnxruntime on one thread, median over the
-    observations of a real flight; ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread);
+    """``dt_step_ms``: one DT plan step (encoder + DT + quintic + plan check) in onnxruntime on one thread,
+    median over the observations of a real flight; ``dt_forward_ms``: its encoder + DT forward alone;
+    ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread);
     ``withheld_step_ms``: a whole plan step whose plan is withheld after a full context of accepted ones: the
     plan, the restart from the newest step (D25), the 7 symmetric copies (D23) and the repair rounds (D30), all
     checked and withheld."""
@@ -69,7 +70,7 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
     n = max(steps, 10)
     observations = _observations(sim, max(n, planner.k + 10), seed)
     planner.reset(observations[0].goal_ned_m)
-    ms, enc_ms = [], []
+    ms, enc_ms, fwd_ms = [], [], []
     for obs in observations[:n]:
         planner._last_map = None  # every step is a new camera map onboard: no latent reuse in the figure
         t0 = time.perf_counter()
@@ -77,8 +78,12 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
         t1 = time.perf_counter()
         planner._last_map = None
         planner.plan(obs)
-        ms.append((time.perf_counter() - t1) * 1e3)
+        t2 = time.perf_counter()
+        if len(planner._ctx):
+            planner._predict()  # the DT forward of the context that step left
+        ms.append((t2 - t1) * 1e3)
         enc_ms.append((t1 - t0) * 1e3)
+        fwd_ms.append((t1 - t0 + time.perf_counter() - t2) * 1e3)
     withheld_ms = []
     # Every plan too fast: the plan, the restart, all 7 copies and every repair are withheld; the repair's margin
     # widened so that its rounds have samples to push (near obstacles, as when it runs in flight).
@@ -99,6 +104,8 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
     out = {"model": str(model_dir), "steps": len(ms), "dt_step_ms": round(float(np.median(ms)), 3),
            "dt_step_p95_ms": round(float(np.percentile(ms, 95)), 3),
            "encoder_ms": round(float(np.median(enc_ms)), 3),
+           # the networks alone (encoder + DT forward), without the quintic and the plan check
+           "dt_forward_ms": round(float(np.median(fwd_ms)), 3),
            "withheld_step_ms": round(float(np.median(withheld_ms)), 3)}
     out.update(_torch_step(model_dir, planner, observations[:n]))
     return out
