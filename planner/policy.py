@@ -102,6 +102,7 @@ class DTPlanner:
         self._last_map: bytes | None = None
         self._last_latent: np.ndarray | None = None
         self._checked_for: tuple[Trajectory, tuple[np.ndarray, np.ndarray]] | None = None
+        self._flown: Trajectory | None = None  # the last plan returned (``mode_pick: continue``)
         self.last_symmetry = 0
         """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
         self.last_restart = False
@@ -146,8 +147,10 @@ class DTPlanner:
                 retry = self._repair(traj, obs)
             if retry is not None:
                 self.last_reject = None
+                self._flown = retry
                 return retry
-        return None if self.last_reject else traj
+        self._flown = None if self.last_reject else traj
+        return self._flown
 
     def _trajectory(self, action: np.ndarray, obs: Observation) -> Trajectory:
         """The plan of a raw action (9,) a3..a5 from the observation's reference state."""
@@ -229,10 +232,12 @@ class DTPlanner:
             reject = self._check(traj, obs)
             first = first or (traj, reject)
             if reject is None:
-                if rank == 0 or self.cfg.mode_pick == "likely":
+                pick = self.cfg.mode_pick
+                first_wins = rank == 0 if pick == "target" else not self._ahead(obs)
+                if pick == "likely" or first_wins:
                     self.last_mode = rank
                     return traj, None
-                d = self._to_target(traj, obs)
+                d = self._to_target(traj, obs) if pick == "target" else self._off_course(traj)
                 if d < best_d:
                     best, best_d, self.last_mode = traj, d, rank
         return (best, None) if best is not None else first
@@ -266,6 +271,16 @@ class DTPlanner:
                         best, best_d, self.last_symmetry = traj, d, i
                     break  # this copy's most likely passing mode
         return best
+
+    def _ahead(self, obs: Observation) -> bool:
+        """Whether the last plan returned still has time left after this step."""
+        f = self._flown
+        return f is not None and f.stamp_s + f.duration_s > obs.stamp_s + 1e-6
+
+    def _off_course(self, traj: Trajectory) -> float:
+        """How far the plan is, where the last plan returned ends, from that end (``mode_pick: continue``)."""
+        t = np.array([self._flown.stamp_s + self._flown.duration_s])
+        return float(np.linalg.norm(traj.sample(t)[0] - self._flown.sample(t)[0]))
 
     @staticmethod
     def _to_target(traj: Trajectory, obs: Observation) -> float:

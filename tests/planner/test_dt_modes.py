@@ -136,6 +136,20 @@ def test_a_withheld_mode_gives_way_to_the_next_likely_one_that_passes(model):
         plan = r.plan(obs)
         assert plan is not None and r.last_mode == rank
         np.testing.assert_allclose((plan.sample(np.array([2.0]))[0] - obs.pos_ned_m)[:2], end, atol=1e-6)
+    # "continue": in open space the likelier mode flies first; next step, with both modes passing, the one that
+    # keeps to the plan flown wins over the likelier, and it stays so while that plan lasts.
+    c = DTPlanner(out, cfg=dataclasses.replace(alone, mode_pick="continue"))
+    c._dt = _Modes(c.norm, [0.4, 0.6], ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))
+    first = c.plan(free)
+    assert c.last_mode == 0  # no plan flown yet: the likelier (to the right, +y)
+    np.testing.assert_allclose((first.sample(np.array([2.0]))[0] - free.pos_ned_m)[:2], [0.0, 1.0], atol=1e-6)
+    c._dt = _Modes(c.norm, [0.6, 0.4], ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))  # now ahead is likelier
+    again = c.plan(dataclasses.replace(free, stamp_s=0.5))
+    assert c.last_mode == 1  # ...but right keeps to the plan flown
+    likely = DTPlanner(out, cfg=alone)
+    likely._dt = c._dt
+    likely.plan(dataclasses.replace(free, stamp_s=0.5))
+    assert likely.last_mode == 0 and again is not None
 
 
 @pytest.mark.parametrize("modes", [1, 2])
