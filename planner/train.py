@@ -277,11 +277,11 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
     rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, context_actions)
     out = model(rtg, lat, tgt, shown, mask)
     pred = chosen_action(out)
-    val = {"val": float((((pred - act) ** 2).mean(-1) * w).sum() / w.sum().clamp(min=1.0)),
+    val = {"val": float(dt_loss(pred, act, w, 0.0, 0.0)),
            "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
     if not isinstance(out, torch.Tensor):  # the nearest mode's error, and how often the classifier picks it
         err = ((out[0] - act[:, :, None]) ** 2).mean(-1)
-        val["val_nearest_mode"] = float((err.min(-1).values * w).sum() / w.sum().clamp(min=1.0))
+        val["val_nearest_mode"] = float(dt_loss(out, act, w, 0.0, 0.0))  # the winner's MSE alone
         val["val_mode_hit"] = float((((err.argmin(-1) == out[1].argmax(-1)).float()) * w).sum() / w.sum())
     return val
 
