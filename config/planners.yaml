@@ -44,5 +44,6 @@ dt:                         # the DT planner's runtime (the model itself is desc
   repair_iters: 4           # ...then push the DT's plan out of the clearance floor, up to 4 rounds (D30); 0 = off
   repair_margin_m: 0.05     #   to min_clearance_m + this
   mode_min_prob: 0.05       # several-mode models (D32): modes tried most likely first, none under this probability;
-  mode_pick: likely         #   when the likeliest is withheld, the next likeliest that passes, or "target": the
-                            #   passing one ending nearest the local target
+  mode_pick: likely         #   when the likeliest is withheld, the next likeliest that passes; "target": the
+                            #   passing one ending nearest the local target; "continue": nearest the last plan
+                            #   flown where it ends; "side": the same, counting only the offset across its way

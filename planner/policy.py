@@ -227,17 +227,20 @@ class DTPlanner:
             r, z, t, _, key, raw = self._ctx[-1]
             self._ctx[-1] = (r, z, t, modes[0].astype(np.float32), key, raw)
         first, best, best_d = None, None, np.inf
+        pick = self.cfg.mode_pick
+        if len(modes) > 1 and np.linalg.norm(obs.goal_ned_m - obs.pos_ned_m) < self.cfg.goal_pick_m:
+            pick = "goal"
         for rank, pred in enumerate(modes):
             traj = self._trajectory(self.norm.action_out(pred), obs)
             reject = self._check(traj, obs)
             first = first or (traj, reject)
             if reject is None:
-                pick = self.cfg.mode_pick
-                first_wins = rank == 0 if pick == "target" else not self._ahead(obs)
-                if pick == "likely" or first_wins:
+                first_wins = {"likely": True, "target": rank == 0, "goal": False}.get(pick, not self._ahead(obs))
+                if first_wins:
                     self.last_mode = rank
                     return traj, None
-                d = self._to_target(traj, obs) if pick == "target" else self._off_course(traj, pick == "side")
+                d = (self._to_target(traj, obs) if pick in ("target", "goal")
+                     else self._off_course(traj, pick == "side"))
                 if d < best_d:
                     best, best_d, self.last_mode = traj, d, rank
         return (best, None) if best is not None else first

@@ -164,6 +164,15 @@ def test_a_withheld_mode_gives_way_to_the_next_likely_one_that_passes(model):
         assert s.plan(dataclasses.replace(free, stamp_s=0.5)) is not None
         picked[pick] = s.last_mode
     assert picked == {"likely": 0, "continue": 0, "side": 1}
+    # Near the goal (goal_pick_m), of the passing modes the one ending nearest it flies, whatever mode_pick says;
+    # farther out, or with goal_pick_m 0, the likelier one that would fly past it.
+    goal = free.pos_ned_m + np.array([0.6, 0.3, 0.0])
+    near = build_observation(0.0, free.o_map, free.map_origin_ned_m, free.pos_ned_m, np.zeros(3), np.zeros(3), goal,
+                             ObservationConfig())
+    for goal_pick_m, pick, rank in ((1.0, "likely", 1), (1.0, "side", 1), (0.5, "likely", 0), (0.0, "likely", 0)):
+        g = DTPlanner(out, cfg=dataclasses.replace(alone, mode_pick=pick, goal_pick_m=goal_pick_m))
+        g._dt = _Modes(g.norm, [0.7, 0.3], ((1.2, 0.0, 0.0), (0.6, 0.3, 0.0)))
+        assert g.plan(near) is not None and g.last_mode == rank, (goal_pick_m, pick)
 
 
 @pytest.mark.parametrize("modes", [1, 2])
