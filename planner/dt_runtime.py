@@ -33,13 +33,6 @@ class DTRuntimeConfig:
     dip_m: float = field(default=0.02, metadata={"min": 0.0, "max": 0.2})
     recover_s: float = field(default=0.5, metadata={"min": 0.0})
     """The next replan (2 Hz): where each accepted plan hands over, the clearance may not have shrunk."""
-    flank_margin_m: float = field(default=0.0, metadata={"min": 0.0})
-    """Extra clearance from obstacles the camera does not look at now (D34): on the camera's map such an
-    obstacle is only the part of it once seen, and a vehicle curling round it came up to 0.25 m of a side the map
-    put 0.32 m away (dev worlds). A checked point nearer than ``min_clearance_m`` + this to a mapped cell more
-    than ``flank_half_angle_deg`` off the heading withholds the plan ("flank"). 0 = off."""
-    flank_half_angle_deg: float = field(default=45.0, metadata={"min": 0.0, "max": 180.0})
-    """Half the camera's horizontal field of view (the D455's depth: 87°)."""
     view_half_angle_deg: float = field(default=70.0, metadata={"min": 0.0, "max": 180.0})
     """A plan may only go where the forward camera has looked: each checked point more than ``view_free_m``
     from the start must lie within ± this of the heading, widened by ``yaw_rate_deg_s`` for each second until

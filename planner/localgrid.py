@@ -69,22 +69,6 @@ class LocalGrid:
         return np.maximum(edt - self.res * np.sqrt(0.5), 0.0)
 
     @cached_property
-    def _nearest_cell(self) -> np.ndarray:
-        """(2, nx, ny): for each cell, the (i, j) of the nearest occupied cell (only where some cell is)."""
-        return ndimage.distance_transform_edt(~self.occupied, return_distances=False, return_indices=True)
-
-    def nearest_obstacle(self, xy: np.ndarray) -> np.ndarray | None:
-        """Centre (m) of the occupied cell nearest to the cell of each horizontal point (n, 2), the points clipped
-        into the window; None if no cell is occupied."""
-        if not self.occupied.any():
-            return None
-        c = self.to_cell(xy)
-        i = np.clip(c[:, 0], 0, self.shape2d[0] - 1)
-        j = np.clip(c[:, 1], 0, self.shape2d[1] - 1)
-        idx = self._nearest_cell
-        return self.to_xy(np.stack([idx[0][i, j], idx[1][i, j]], axis=1))
-
-    @cached_property
     def clearance_bordered(self) -> np.ndarray:
         """Like :attr:`clearance`, but the window border counts as an obstacle (for the medial axis)."""
         padded = np.pad(~self.occupied, 1, constant_values=False)

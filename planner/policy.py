@@ -137,7 +137,7 @@ class DTPlanner:
             self._ctx.pop()  # a bad output must not become context for the next step
             return None
         self.last_symmetry, self.last_restart, self.last_repaired = 0, False, False
-        if self.last_reject in ("too_fast", "vertical", "unseen", "unsafe", "flank"):
+        if self.last_reject in ("too_fast", "vertical", "unseen", "unsafe"):
             retry = None
             if self.cfg.restart_withheld and len(self._ctx) > 1:
                 traj, retry = self._restart(obs, traj)
@@ -176,8 +176,6 @@ class DTPlanner:
             return "unseen"
         if self.cfg.min_clearance_m > 0 and not self._clear(traj, obs):
             return "unsafe"
-        if self.cfg.flank_margin_m > 0 and obs.yaw_rad is not None and not self._flank_clear(traj, obs):
-            return "flank"
         return None
 
     def _restart(self, obs: Observation, withheld: Trajectory) -> tuple[Trajectory, Trajectory | None]:
@@ -333,20 +331,6 @@ class DTPlanner:
             return True
         late = dt >= self.cfg.recover_s - 1e-9
         return bool(d.min() >= d[0] - self.cfg.dip_m and np.all(d[late] >= d[0] - 1e-6))
-
-    def _flank_clear(self, traj: Trajectory, obs: Observation) -> bool:
-        """Whether the checked points keep ``min_clearance_m`` + ``flank_margin_m`` from every obstacle the camera
-        does not look at now (its nearest mapped cell more than ``flank_half_angle_deg`` off the heading)."""
-        _, pts = self._checked(traj, obs)
-        grid = LocalGrid.from_observation(obs)
-        d = grid.distance(pts[:, :2])
-        near = d < self.cfg.min_clearance_m + self.cfg.flank_margin_m
-        near[0] = False  # where the vehicle is now: the floor check's rule
-        if not near.any():
-            return True
-        rel = grid.nearest_obstacle(pts[near, :2]) - pts[0, :2]
-        off = np.abs((np.arctan2(rel[:, 1], rel[:, 0]) - obs.yaw_rad + np.pi) % (2 * np.pi) - np.pi)
-        return bool(np.all(off <= np.radians(self.cfg.flank_half_angle_deg)))
 
     def _predict(self, ctx: list | None = None) -> np.ndarray | None:
         """The DT's raw network actions for the newest step, (M, 9) most likely first (M = 1 for a one-mode

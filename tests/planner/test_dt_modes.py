@@ -261,26 +261,3 @@ def test_flights_log_the_steps_that_flew_another_mode():
     marked = [e for e in log.events if e["kind"] == "other_mode"]
     assert len(log.plan_ms) >= 8 and len(marked) == len(log.plan_ms) // 2
     assert all(e["rank"] == 1 for e in marked)
-
-
-def test_a_plan_keeps_an_extra_margin_from_obstacles_the_camera_does_not_look_at(model):
-    from planner.observation import ObservationConfig, build_observation
-    from planner.policy import DTPlanner, DTRuntimeConfig
-
-    _, _, out = model
-
-    def heading_north(o_map):  # at (1.05, 1.05), facing north (+x), the goal far north
-        return build_observation(0.0, o_map, np.array([-3.9, -3.9, -1.9]), np.array([1.05, 1.05, -1.5]),
-                                 np.zeros(3), np.zeros(3), np.array([20.0, 1.05, -1.5]), ObservationConfig(),
-                                 yaw_rad=0.0)
-
-    beside = np.zeros(ObservationConfig().shape, np.uint8)
-    beside[40:80, 53, :] = 1  # a wall 0.4 m east of the path, from 0.95 m behind the vehicle to 3 m ahead
-    ahead = np.zeros_like(beside)
-    ahead[67:80, 53, :] = 1  # the same wall from 0.75 m ahead on: the camera looks at it
-    cfg = DTRuntimeConfig(restart_withheld=False, symmetric_retries=False, repair_iters=0, flank_margin_m=0.1)
-    for o_map, margin, reject in ((beside, 0.1, "flank"), (beside, 0.0, None), (ahead, 0.1, None)):
-        p = DTPlanner(out, cfg=dataclasses.replace(cfg, flank_margin_m=margin))
-        p._dt = _Modes(p.norm, [1.0], ((1.0, 0.0, 0.0),))
-        p.plan(heading_north(o_map))
-        assert p.last_reject == reject, (margin, reject)
