@@ -46,4 +46,5 @@ dt:                         # the DT planner's runtime (the model itself is desc
   mode_min_prob: 0.05       # several-mode models (D32): modes tried most likely first, none under this probability;
   mode_pick: likely         #   when the likeliest is withheld, the next likeliest that passes; "target": the
                             #   passing one ending nearest the local target; "continue": nearest the last plan
-                            #   flown where it ends; "side": the same, counting only the offset across its way
+                            #   flown where it ends (D33)
+  goal_pick_m: 3.0          #   within 3 m of the goal: the passing mode ending nearest it (D34); 0 = off

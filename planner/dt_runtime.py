@@ -62,17 +62,15 @@ class DTRuntimeConfig:
     """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
     plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less
     than this probability are not tried. A one-mode model has nothing to try."""
-    mode_pick: str = field(default="likely", metadata={"choices": ("likely", "target", "continue", "side")})
+    mode_pick: str = field(default="likely", metadata={"choices": ("likely", "target", "continue")})
     """When the most likely mode is withheld: fly the next most likely that passes (``likely``), or of those
     that pass the one ending nearest the local target (``target``, as the symmetric retries choose). ``continue``:
     of all that pass, the one nearest the last plan flown where that plan ends (so the vehicle keeps to its side
-    rather than switching modes step by step); the most likely when there is no such plan. ``side``: as
-    ``continue``, but only the offset across the last plan's direction of travel counts, so a mode that keeps to
-    the same side is not held back to that plan's speed."""
-    goal_pick_m: float = field(default=0.0, metadata={"min": 0.0})
+    rather than switching modes step by step); the most likely when there is no such plan."""
+    goal_pick_m: float = field(default=3.0, metadata={"min": 0.0})
     """Within this distance of the goal, whatever ``mode_pick`` says, of all the modes that pass fly the one ending
     nearest the goal, so that a several-mode model stops there rather than flying past on its likeliest mode
-    (docs/decisions.md D34). 0 = off."""
+    (docs/decisions.md D34; a one-mode model has nothing to pick). 0 = off."""
     symmetric_retries: bool = True
     """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
     other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer

@@ -239,8 +239,7 @@ class DTPlanner:
                 if first_wins:
                     self.last_mode = rank
                     return traj, None
-                d = (self._to_target(traj, obs) if pick in ("target", "goal")
-                     else self._off_course(traj, pick == "side"))
+                d = self._to_target(traj, obs) if pick in ("target", "goal") else self._off_course(traj)
                 if d < best_d:
                     best, best_d, self.last_mode = traj, d, rank
         return (best, None) if best is not None else first
@@ -280,17 +279,10 @@ class DTPlanner:
         f = self._flown
         return f is not None and f.stamp_s + f.duration_s > obs.stamp_s + 1e-6
 
-    def _off_course(self, traj: Trajectory, across: bool = False) -> float:
-        """How far the plan is, where the last plan returned ends, from that end (``mode_pick: continue``); with
-        ``across``, only the part across the last plan's direction of travel there (``mode_pick: side``)."""
+    def _off_course(self, traj: Trajectory) -> float:
+        """How far the plan is, where the last plan returned ends, from that end (``mode_pick: continue``)."""
         t = np.array([self._flown.stamp_s + self._flown.duration_s])
-        off = traj.sample(t)[0] - self._flown.sample(t)[0]
-        if across:
-            v = self._flown.state(float(t[0]))[1]
-            speed = float(np.linalg.norm(v))
-            if speed > 1e-3:  # a plan that ends at rest has no direction: all of the offset counts
-                off = off - float(off @ v) * v / speed**2
-        return float(np.linalg.norm(off))
+        return float(np.linalg.norm(traj.sample(t)[0] - self._flown.sample(t)[0]))
 
     @staticmethod
     def _to_target(traj: Trajectory, obs: Observation) -> float:

@@ -82,15 +82,14 @@ def test_a_several_mode_model_flies(modal):
 
 class _Modes:
     """An ONNX session stand-in with one mode per end point (1 m moves from rest; default: straight ahead (+x),
-    then to the right (+y)), with probabilities ``p``, ending at rest or at the velocities ``vels``."""
+    then to the right (+y)), with probabilities ``p``."""
 
-    def __init__(self, norm, p, ends=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)), vels=None):
+    def __init__(self, norm, p, ends=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))):
         from planner import quintic
 
         head = quintic.head_from_state(np.zeros(3), np.zeros(3), np.zeros(3))
-        vels = np.zeros((len(ends), 3)) if vels is None else np.asarray(vels, float)
-        self.modes = np.stack([norm.action_in(quintic.solve_boundary(head, np.array(e), v, np.zeros(3),
-                                                                     2.0).reshape(-1)) for e, v in zip(ends, vels)])
+        self.modes = np.stack([norm.action_in(quintic.solve_boundary(head, np.array(e), np.zeros(3), np.zeros(3),
+                                                                     2.0).reshape(-1)) for e in ends])
         p = [p, 1.0 - p] if np.isscalar(p) else p
         self.logits = np.log(np.array(p, np.float32))
 
@@ -151,25 +150,12 @@ def test_a_withheld_mode_gives_way_to_the_next_likely_one_that_passes(model):
     likely._dt = c._dt
     likely.plan(dataclasses.replace(free, stamp_s=0.5))
     assert likely.last_mode == 0 and again is not None
-    # "side": after a slow plan ahead (0.3 m, still moving north at its end), a likelier short hop half right and
-    # a less likely long run straight ahead. "continue" keeps near where the slow plan ends, so it takes the hop;
-    # "side" counts only the offset across the way that plan was going, so it takes the run, which stays on line.
-    hop, run = (0.35, 0.3, 0.0), (1.2, 0.0, 0.0)
-    picked = {}
-    for pick in ("likely", "continue", "side"):
-        s = DTPlanner(out, cfg=dataclasses.replace(alone, mode_pick=pick))
-        s._dt = _Modes(s.norm, [1.0], ((0.3, 0.0, 0.0),), vels=((0.3, 0.0, 0.0),))
-        assert s.plan(free) is not None
-        s._dt = _Modes(s.norm, [0.6, 0.4], (hop, run))
-        assert s.plan(dataclasses.replace(free, stamp_s=0.5)) is not None
-        picked[pick] = s.last_mode
-    assert picked == {"likely": 0, "continue": 0, "side": 1}
     # Near the goal (goal_pick_m), of the passing modes the one ending nearest it flies, whatever mode_pick says;
     # farther out, or with goal_pick_m 0, the likelier one that would fly past it.
     goal = free.pos_ned_m + np.array([0.6, 0.3, 0.0])
     near = build_observation(0.0, free.o_map, free.map_origin_ned_m, free.pos_ned_m, np.zeros(3), np.zeros(3), goal,
                              ObservationConfig())
-    for goal_pick_m, pick, rank in ((1.0, "likely", 1), (1.0, "side", 1), (0.5, "likely", 0), (0.0, "likely", 0)):
+    for goal_pick_m, pick, rank in ((1.0, "likely", 1), (1.0, "continue", 1), (0.5, "likely", 0), (0.0, "likely", 0)):
         g = DTPlanner(out, cfg=dataclasses.replace(alone, mode_pick=pick, goal_pick_m=goal_pick_m))
         g._dt = _Modes(g.norm, [0.7, 0.3], ((1.2, 0.0, 0.0), (0.6, 0.3, 0.0)))
         assert g.plan(near) is not None and g.last_mode == rank, (goal_pick_m, pick)
