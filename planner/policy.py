@@ -235,8 +235,8 @@ class DTPlanner:
             reject = self._check(traj, obs)
             first = first or (traj, reject)
             if reject is None:
-                first_wins = {"likely": True, "target": rank == 0, "goal": False}.get(pick, not self._ahead(obs))
-                if first_wins:
+                if (pick == "likely" or (pick == "target" and rank == 0)
+                        or (pick == "continue" and not self._ahead(obs))):
                     self.last_mode = rank
                     return traj, None
                 d = self._to_target(traj, obs) if pick in ("target", "goal") else self._off_course(traj)
