@@ -69,8 +69,9 @@ class DTRuntimeConfig:
     rather than switching modes step by step); the most likely when there is no such plan."""
     goal_pick_m: float = field(default=3.0, metadata={"min": 0.0})
     """Within this distance of the goal, whatever ``mode_pick`` says, of all the modes that pass fly the one ending
-    nearest the goal, so that a several-mode model stops there rather than flying past on its likeliest mode
-    (docs/decisions.md D34; a one-mode model has nothing to pick). 0 = off."""
+    nearest the goal (the local target, which is the goal itself within the observation's horizon), so that a
+    several-mode model stops there rather than flying past on its likeliest mode (docs/decisions.md D34; a
+    one-mode model has nothing to pick). 0 = off."""
     symmetric_retries: bool = True
     """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
     other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer
