@@ -61,3 +61,4 @@ sim_camera:                   # sim.camera.SimCameraConfig: the simulated D455 (
 
 camera_sensing:               # sim.camera_sensing.CameraSensingConfig (--sensing camera), beside sim_camera above
   frames_per_window: 3        # frames per 2 Hz window call: a 6 fps camera, poses interpolated between calls
+  swept_radius_m: 0.25        # cells within this of the vehicle count as observed: its body filled them (D35)

@@ -91,6 +91,9 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row["no_plan_frac"] = round(row["no_plan_steps"] / max(row["n_plans"], 1), 4)
     row["repaired_steps"] = sum(1 for e in log.events if e["kind"] == "repaired")
     row["repaired_frac"] = round(row["repaired_steps"] / max(row["n_plans"], 1), 4)
+    # Steps whose local target was turned round a blocked straight way (guide_clearance_m, D35).
+    row["guided_steps"] = sum(1 for e in log.events if e["kind"] == "guided")
+    row["guided_frac"] = round(row["guided_steps"] / max(row["n_plans"], 1), 4)
     # Steps that flew a mode other than the DT's most likely (several-mode models, D32).
     row["other_mode_steps"] = sum(1 for e in log.events if e["kind"] == "other_mode")
     row["other_mode_frac"] = round(row["other_mode_steps"] / max(row["n_plans"], 1), 4)

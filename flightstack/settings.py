@@ -39,6 +39,7 @@ class CameraSensingOptions:
     """The ``camera_sensing`` section: only what is not shared with the other sections."""
 
     frames_per_window: int = field(default=3, metadata={"min": 1, "max": 30})
+    swept_radius_m: float = field(default=0.25, metadata={"min": 0.0, "max": 2.0})
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,8 @@ class PerceptionConfig:
     def camera_sensing_config(self) -> CameraSensingConfig:
         """The sim camera path assembled from the shared sections (one mount, one point cloud config)."""
         return CameraSensingConfig(frames_per_window=self.camera_sensing.frames_per_window, camera=self.sim_camera,
-                                   mount=self.mount, pointcloud=self.pointcloud)
+                                   mount=self.mount, pointcloud=self.pointcloud,
+                                   swept_radius_m=self.camera_sensing.swept_radius_m)
 
 
 def load_perception_config(path: Path | str | None = None) -> PerceptionConfig:

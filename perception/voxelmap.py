@@ -147,19 +147,30 @@ class RollingVoxelMap:
         """The planner's observation window around ``pos_ned_m``: (o_map uint8 (shape), origin NED m).
 
         Same layout as ``planner.observation.window_origin``; unknown cells, and cells outside the map, are 0."""
+        out, origin = self._cut(self.occupied, pos_ned_m, shape, res_m)
+        return out.astype(np.uint8), origin
+
+    def known_window(self, pos_ned_m: np.ndarray, shape: tuple[int, int, int] | None = None,
+                     res_m: float | None = None) -> np.ndarray:
+        """Which cells of the same window (bool (shape)) have been observed, a return in them or a ray through
+        them, since they entered the map; cells outside the map are not."""
+        return self._cut(self.known, pos_ned_m, shape, res_m)[0]
+
+    def _cut(self, layer, pos_ned_m: np.ndarray, shape: tuple[int, int, int] | None,
+             res_m: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """(bool (shape), origin): ``layer()`` (window order) cut to the window around ``pos_ned_m``."""
         shape = self.shape if shape is None else tuple(int(n) for n in shape)
         if res_m is not None and abs(res_m - self.cfg.res_m) > 1e-9:
             raise ValueError(f"the map's resolution is {self.cfg.res_m} m, the window asks for {res_m} m")
         corner = np.floor(np.asarray(pos_ned_m, float) / self.cfg.res_m).astype(np.int64) - np.array(shape) // 2
-        out = np.zeros(shape, np.uint8)
+        out = np.zeros(shape, bool)
         if self._corner is None:
             return out, corner * self.cfg.res_m  # nothing seen yet
-        occ = self.occupied()
         lo = corner - self._corner  # the window's cell 0 in map window coordinates
         src = [slice(max(lo[a], 0), min(lo[a] + shape[a], self.shape[a])) for a in range(3)]
         dst = [slice(s.start - lo[a], s.stop - lo[a]) for a, s in enumerate(src)]
         if all(s.stop > s.start for s in src):
-            out[tuple(dst)] = occ[tuple(src)]
+            out[tuple(dst)] = layer()[tuple(src)]
         return out, corner * self.cfg.res_m
 
     def occupied_centers(self) -> np.ndarray:
@@ -188,6 +199,24 @@ class RollingVoxelMap:
         return ndimage.distance_transform_edt(~occ, sampling=self.cfg.res_m)
 
     # -- integration --------------------------------------------------------------------------------------------
+    def mark_known(self, center_ned_m: np.ndarray, radius_m: float) -> None:
+        """Count the cells whose centres lie within ``radius_m`` of ``center_ned_m`` as observed, leaving their
+        occupancy alone: the space the vehicle's body has just filled is known to hold no obstacle, though the
+        forward camera never sees beside or behind itself."""
+        if self._corner is None or radius_m <= 0:
+            return
+        c = np.asarray(center_ned_m, dtype=float) / self.cfg.res_m - 0.5  # in world cell-centre units
+        r = radius_m / self.cfg.res_m
+        lo, hi = np.ceil(c - r).astype(np.int64), np.floor(c + r).astype(np.int64)
+        lo, hi = np.maximum(lo, self._corner), np.minimum(hi, self._corner + self._n - 1)
+        if np.any(hi < lo):
+            return
+        axes = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
+        g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        g = g[np.sum((g - c) ** 2, axis=1) <= r * r]
+        idx = tuple((g % self._n).T)
+        self._known[idx] = True
+
     def integrate(self, cloud: PointCloud) -> None:
         """Add one frame's returns and clear the space its rays crossed. Bad points (NaN/inf) are ignored."""
         self.integrate_points(cloud.points_ned_m, cloud.sensor_origin_ned_m, cloud.free_ends_ned_m)

@@ -46,6 +46,18 @@ class DTRuntimeConfig:
     flew into the pillar's unmapped back (dev world, docs/decisions.md D30)."""
     view_free_m: float = field(default=0.15, metadata={"min": 0.0})
     """Points this close to the plan's start are not held to the view (the vehicle's own cell and its edge)."""
+    unseen_clearance_m: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    """A plan may not come closer than this to space the camera has not observed (no return in it, no ray through
+    it, ``Observation.o_known``), past ``unseen_free_m`` from its start: an obstacle can stand there unmapped,
+    such as the far side of one the vehicle flies round, which the camera only saw from the front (docs/
+    decisions.md D35). Where the start is already closer, the plan may come no closer than it: at rest, the
+    known space is the vehicle's own cells and the camera's cone, whose edge lies under 0.3 m from a forward
+    plan's first 0.45 m, and with the plain floor a third of the dev grid flights never took off. Withheld as
+    ``unseen``. 0 = off, and where the map source knows everything (the oracle) it does nothing."""
+    unseen_free_m: float = field(default=0.1, metadata={"min": 0.0})
+    """Points this close to the plan's start are not held to ``unseen_clearance_m`` (the vehicle's own cell).
+    Larger is not safer: with 0.3 and 0.5, slow plans whose checked points all lay that close to their start
+    closed in on unobserved space unchecked, and two of them ended in collisions (dev worlds, D35)."""
     restart_withheld: bool = True
     """When the plan is withheld, the context restarts from the newest step and the DT is asked again at once
     (the symmetric retries, if needed, then see that one-step context). Stopped in front of an obstacle, the
@@ -72,6 +84,11 @@ class DTRuntimeConfig:
     nearest the goal (the local target, which is the goal itself within the observation's horizon), so that a
     several-mode model stops there rather than flying past on its likeliest mode (docs/decisions.md D34; a
     one-mode model has nothing to pick). 0 = off."""
+    guide_clearance_m: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    """When the straight way to the local target comes closer than this to a known obstacle, the DT is shown a
+    target at the same distance turned toward the farthest point in sight along the least-cost way round on the
+    local map (``planner.guide``; docs/decisions.md D35), and its plans are judged against that target. 0 = off:
+    the target on the straight segment toward the goal, as in the training data."""
     symmetric_retries: bool = True
     """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
     other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer

@@ -18,8 +18,9 @@ from planner.observation import Observation
 class LocalGrid:
     """2D view of the local occupancy window with world ↔ cell conversion and clearance queries."""
 
-    def __init__(self, o_map: np.ndarray, origin_ned_m: np.ndarray, res_m: float):
+    def __init__(self, o_map: np.ndarray, origin_ned_m: np.ndarray, res_m: float, o_known: np.ndarray | None = None):
         self.o_map = o_map
+        self.o_known = o_known
         self.origin = np.asarray(origin_ned_m, dtype=float)
         self.res = float(res_m)
         self.shape2d = o_map.shape[:2]
@@ -34,7 +35,7 @@ class LocalGrid:
         last = LocalGrid._last
         if last is not None and last[0] is obs:
             return last[1]
-        grid = cls(obs.o_map, obs.map_origin_ned_m, obs.map_res_m)
+        grid = cls(obs.o_map, obs.map_origin_ned_m, obs.map_res_m, obs.o_known)
         LocalGrid._last = (obs, grid)
         return grid
 
@@ -67,6 +68,24 @@ class LocalGrid:
             return np.full(self.shape2d, 1e3)
         edt = ndimage.distance_transform_edt(~self.occupied) * self.res
         return np.maximum(edt - self.res * np.sqrt(0.5), 0.0)
+
+    @cached_property
+    def unseen_clearance(self) -> np.ndarray | None:
+        """(nx, ny) lower bound (m) on the distance from each cell centre to a column of the window that holds no
+        observed cell (the camera has neither a return in it nor a ray through it); None where every cell is
+        known (no ``o_known``, the oracle). An obstacle can hide there."""
+        if self.o_known is None:
+            return None
+        seen = self.o_known.any(axis=2) | self.occupied
+        if seen.all():
+            return np.full(self.shape2d, 1e3)
+        edt = ndimage.distance_transform_edt(seen) * self.res
+        return np.maximum(edt - self.res * np.sqrt(0.5), 0.0)
+
+    def unseen_distance(self, xy: np.ndarray) -> np.ndarray | None:
+        """:attr:`unseen_clearance` at horizontal points (n, 2), bilinear; None where every cell is known."""
+        field = self.unseen_clearance
+        return None if field is None else self._bilinear(field, xy)
 
     @cached_property
     def clearance_bordered(self) -> np.ndarray:

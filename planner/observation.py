@@ -64,6 +64,9 @@ class Observation:
     target_vel_ned_m_s: np.ndarray
     yaw_rad: float | None = None
     """The vehicle's heading (the forward camera's), from north toward east; None where not known."""
+    o_known: np.ndarray | None = None
+    """(nx, ny, nz) bool, same window as ``o_map``: the cell has been observed (a return in it or a ray through
+    it). None where the map source knows everything (the oracle). Not a model input: the plan check's."""
 
     @property
     def o_target(self) -> np.ndarray:
@@ -74,10 +77,13 @@ class Observation:
 
 def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                       vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray, goal_ned_m: np.ndarray,
-                      cfg: ObservationConfig, yaw_rad: float | None = None) -> Observation:
+                      cfg: ObservationConfig, yaw_rad: float | None = None,
+                      o_known: np.ndarray | None = None) -> Observation:
     """Assemble an observation: local target and target velocity from the reference state and the goal."""
     if o_map.shape != tuple(cfg.shape):
         raise ValueError(f"o_map has shape {o_map.shape}, expected {tuple(cfg.shape)}")
+    if o_known is not None and o_known.shape != o_map.shape:
+        raise ValueError(f"o_known has shape {o_known.shape}, o_map {o_map.shape}")
     pos = np.asarray(pos_ned_m, dtype=float)
     target = local_target(pos, goal_ned_m, cfg)
     delta = target - pos
@@ -86,4 +92,4 @@ def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.nd
     return Observation(float(stamp_s), o_map, np.asarray(map_origin_ned_m, dtype=float), cfg.res_m, pos,
                        np.asarray(vel_ned_m_s, dtype=float), np.asarray(acc_ned_m_s2, dtype=float),
                        np.asarray(goal_ned_m, dtype=float), target, target_vel,
-                       None if yaw_rad is None else float(yaw_rad))
+                       None if yaw_rad is None else float(yaw_rad), o_known)

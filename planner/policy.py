@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import os
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from planner import quintic
 from planner.card import ModelCard, load_card
 from planner.dt_runtime import DTRuntimeConfig
 from planner.fallback import FallbackConfig, then_stop
+from planner.guide import guided_target
 from planner.localgrid import LocalGrid
 from planner.observation import Observation
 from planner.train_data import Normalization, symmetries, transform_actions, transform_maps, transform_xy
@@ -109,6 +111,8 @@ class DTPlanner:
         """Whether the last step restarted the context (``restart_withheld``)."""
         self.last_repaired = False
         """Whether the last plan was the DT's pushed out of the clearance floor (``repair_iters``)."""
+        self.last_guided = False
+        """Whether the last step's local target was turned round a blocked straight way (``guide_clearance_m``)."""
         self.last_mode = 0
         """Which of the DT's modes, by rank (0: its most likely), gave the last plan (``mode_min_prob``)."""
 
@@ -124,6 +128,7 @@ class DTPlanner:
         return self._last_latent
 
     def plan(self, obs: Observation) -> Trajectory | None:
+        obs = self._guided(obs)
         latent = self.encode(obs.o_map)
         raw = np.array(obs.o_target, dtype=float)
         if self.planar:
@@ -152,6 +157,20 @@ class DTPlanner:
         self._flown = None if self.last_reject else traj
         return self._flown
 
+    def _guided(self, obs: Observation) -> Observation:
+        """The observation with its local target turned round what blocks the straight way
+        (``guide_clearance_m``), or as it is."""
+        self.last_guided = False
+        if self.cfg.guide_clearance_m <= 0:
+            return obs
+        target = guided_target(obs, self.cfg.guide_clearance_m)
+        if target is None:
+            return obs
+        self.last_guided = True
+        speed = float(np.linalg.norm(obs.target_vel_ned_m_s))
+        delta = target - np.asarray(obs.pos_ned_m, dtype=float)
+        return replace(obs, local_target_ned_m=target, target_vel_ned_m_s=delta / np.linalg.norm(delta) * speed)
+
     def _trajectory(self, action: np.ndarray, obs: Observation) -> Trajectory:
         """The plan of a raw action (9,) a3..a5 from the observation's reference state."""
         tail = np.array(action, dtype=float).reshape(3, 3)
@@ -173,6 +192,8 @@ class DTPlanner:
         if dev.max() > max(self.cfg.max_vertical_m, dev[0] + 1e-6):
             return "vertical"
         if self.cfg.view_half_angle_deg > 0 and obs.yaw_rad is not None and not self._seen(traj, obs):
+            return "unseen"
+        if self.cfg.unseen_clearance_m > 0 and not self._known(traj, obs):
             return "unseen"
         if self.cfg.min_clearance_m > 0 and not self._clear(traj, obs):
             return "unsafe"
@@ -312,6 +333,19 @@ class DTPlanner:
         turned = self.cfg.yaw_rate_deg_s * np.maximum(dt[far] - self.cfg.view_delay_s, 0.0)
         allowed = np.radians(self.cfg.view_half_angle_deg + turned)
         return bool(np.all(off <= allowed))
+
+    def _known(self, traj: Trajectory, obs: Observation) -> bool:
+        """Whether the checked points past ``unseen_free_m`` keep ``unseen_clearance_m`` from unobserved space,
+        or where the start is already closer, come no closer than it."""
+        _, pts = self._checked(traj, obs)
+        grid = LocalGrid.from_observation(obs)
+        d = grid.unseen_distance(pts[:, :2])
+        if d is None:
+            return True
+        far = np.linalg.norm(pts[:, :2] - pts[0, :2], axis=1) > self.cfg.unseen_free_m
+        # Half a cell of slack: the field is that coarse (a plan from rest crosses a 0.02 m dip where the
+        # vehicle's swept cells meet the camera's cone).
+        return bool(np.all(d[far] >= min(self.cfg.unseen_clearance_m, d[0]) - 0.5 * grid.res))
 
     def _clear(self, traj: Trajectory, obs: Observation) -> bool:
         """Whether the plan's first ``check_s`` and the stop after them keep clear on the local map."""

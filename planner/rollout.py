@@ -97,7 +97,8 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
             log.event(state.stamp_s, "reanchor", error_m=round(float(np.linalg.norm(ref_pos - state.pos_ned_m)), 3))
             ref_pos, ref_vel, ref_acc = state.pos_ned_m, state.vel_ned_m_s, state.acc_ned_m_s2
         o_map, origin = sensing.window(state)
-        obs = build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, goal, obs_cfg, state.yaw_rad)
+        obs = build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, goal, obs_cfg, state.yaw_rad,
+                                getattr(sensing, "last_known", None))
         t0 = time.perf_counter()
         new = planner.plan(obs)
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)
@@ -113,6 +114,8 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
                 log.event(state.stamp_s, "repaired")
             if getattr(planner, "last_mode", 0):
                 log.event(state.stamp_s, "other_mode", rank=int(planner.last_mode))
+        if getattr(planner, "last_guided", False):
+            log.event(state.stamp_s, "guided")
         if on_step is not None:
             on_step(obs, new, state)
         # Setpoints for this plan period, sampled at the setpoint rate (held between samples, as PX4 does).

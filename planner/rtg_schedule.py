@@ -38,6 +38,10 @@ class ScheduledRTG:
         return self.inner.last_repaired
 
     @property
+    def last_guided(self) -> bool:
+        return self.inner.last_guided
+
+    @property
     def last_mode(self) -> int:
         return self.inner.last_mode
 

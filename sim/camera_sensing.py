@@ -29,6 +29,9 @@ class CameraSensingConfig:
     camera: SimCameraConfig = field(default_factory=SimCameraConfig)
     mount: CameraMount = field(default_factory=CameraMount)
     pointcloud: PointCloudConfig = field(default_factory=PointCloudConfig)
+    swept_radius_m: float = field(default=0.25, metadata={"min": 0.0, "max": 2.0})
+    """At each frame the cells within this of the vehicle count as observed (``RollingVoxelMap.mark_known``):
+    the vehicle's body filled them, so nothing stands there (the episode's vehicle radius)."""
 
 
 class CameraSensing:
@@ -50,6 +53,8 @@ class CameraSensing:
         self.map = RollingVoxelMap(self.map_cfg)
         self.history = PoseHistory(span_s=5.0)
         self._last_stamp: float | None = None
+        self.last_known: np.ndarray | None = None
+        """Which cells of the last window the camera has observed (``RollingVoxelMap.known_window``)."""
 
     def reset(self) -> None:
         """Forget the map and the poses: a new flight starts blind."""
@@ -57,6 +62,7 @@ class CameraSensing:
         self.map.reset()
         self.history.clear()
         self._last_stamp = None
+        self.last_known = None
 
     def window(self, state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
         """(o_map uint8, origin) of the window centred on the vehicle, from what the camera has seen so far."""
@@ -73,6 +79,9 @@ class CameraSensing:
                 continue
             self.map.move_to(pose.pos_ned_m)
             self.map.integrate(self.to_cloud(self.camera.render(pose), pose))
+            self.map.mark_known(pose.pos_ned_m, self.cfg.swept_radius_m)
         self._last_stamp = now
         self.map.move_to(state.pos_ned_m)
-        return self.map.window(state.pos_ned_m, tuple(self.obs_cfg.shape), self.obs_cfg.res_m)
+        shape = tuple(self.obs_cfg.shape)
+        self.last_known = self.map.known_window(state.pos_ned_m, shape, self.obs_cfg.res_m)
+        return self.map.window(state.pos_ned_m, shape, self.obs_cfg.res_m)

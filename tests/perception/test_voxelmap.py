@@ -183,3 +183,41 @@ def test_random_rays_never_break_the_map():
         m.integrate_points(pts[:1500], origin, pts[1500:])
         assert np.all(np.isfinite(m.log_odds()))
     assert (m.log_odds() > 0).any() and (m.log_odds() < 0).any()  # hits and clearing both happened
+
+
+def test_known_window_marks_what_the_rays_crossed_and_nothing_behind_them():
+    m = RollingVoxelMap(VoxelMapConfig(shape=(40, 40, 10)))
+    m.move_to(np.zeros(3))
+    assert not m.known_window(np.zeros(3)).any()
+    hit = np.array([1.05, 0.05, -0.05])  # one return 1 m north of the sensor
+    m.integrate_points(hit[None], np.zeros(3))
+    known = m.known_window(np.zeros(3))
+    origin = m.window(np.zeros(3))[1]
+    np.testing.assert_array_equal(known, m.known())  # the same window as the map's own
+    cell = lambda p: tuple(np.floor((np.asarray(p) - origin) / RES).astype(int))  # noqa: E731
+    for x in (0.05, 0.45, 0.85, 1.05):  # along the ray up to and including the return
+        assert known[cell([x, 0.05, -0.05])]
+    assert not known[cell([1.45, 0.05, -0.05])]  # behind the return
+    assert not known[cell([0.45, 0.85, -0.05])]  # beside the ray
+    # A window shifted off the map: the part outside it is not known.
+    shifted = m.known_window(np.array([3.0, 0.0, 0.0]))
+    assert shifted.sum() < known.sum() and not shifted[-20:].any()
+
+
+def test_the_vehicles_swept_cells_count_as_known_without_changing_occupancy():
+    m = RollingVoxelMap(VoxelMapConfig(shape=(40, 40, 10)))
+    m.move_to(np.zeros(3))
+    wall = np.array([0.35, 0.05, -0.05])
+    for _ in range(3):
+        m.integrate_points(wall[None], np.array([2.0, 0.05, -0.05]))  # seen from elsewhere: occupied
+    before = m.occupied().copy()
+    m.mark_known(np.array([0.05, 0.05, -0.05]), 0.25)
+    known = m.known_window(np.zeros(3))
+    origin = m.window(np.zeros(3))[1]
+    cell = lambda p: tuple(np.floor((np.asarray(p) - origin) / RES).astype(int))  # noqa: E731
+    assert known[cell([0.05, 0.05, -0.05])] and known[cell([0.25, 0.05, -0.05])] and known[cell([0.05, -0.15, -0.05])]
+    assert not known[cell([0.05, 0.45, -0.05])]  # beyond the radius
+    assert not known[cell([0.25, 0.25, -0.05])]  # the corner of the box, outside the ball
+    np.testing.assert_array_equal(m.occupied(), before)
+    m.mark_known(np.array([50.0, 0.0, 0.0]), 0.25)  # far outside the window: nothing to mark, no error
+    np.testing.assert_array_equal(m.known_window(np.zeros(3)), known)

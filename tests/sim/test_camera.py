@@ -164,3 +164,43 @@ def test_bench_renderer_flies_the_camera_through_a_world():
     (f0, p0), (f1, p1) = render(0), render(10)
     assert f0.depth.shape == (480, 848) and (f0.depth > 0).mean() > 0.3
     assert np.linalg.norm(p1.pos_ned_m - p0.pos_ned_m) == pytest.approx(1.0) and f1.stamp_s > f0.stamp_s
+
+
+def test_camera_sensing_says_what_it_has_observed_and_the_rollout_passes_it_on():
+    from planner.localgrid import LocalGrid
+    from planner.rollout import EpisodeConfig, fly
+    from planner.trajectory import Trajectory
+    from sim.dynamics import DynamicsConfig
+
+    world = _world([cylinder((3.0, 0.0), 0.5, 4.0)])
+    obs = ObservationConfig()
+    sensing = CameraSensing(world, obs)
+    sensing.reset()
+    for k in range(3):
+        o_map, origin = sensing.window(_state([0.0, 0.0, -1.5], 0.0, 0.5 * k))
+    known = sensing.last_known
+    assert known.shape == o_map.shape and known.dtype == bool
+    seen = known.any(axis=2)
+    cell = lambda x, y: tuple(np.floor((np.array([x, y]) - origin[:2]) / obs.res_m).astype(int))  # noqa: E731
+    assert seen[cell(1.5, 0.5)] and seen[cell(2.4, 0.0)]  # ahead, in the view, up to the pillar's face
+    assert not seen[cell(3.7, 0.0)]  # behind the pillar: its far side was never observed
+    assert not seen[cell(-2.0, 0.0)]  # behind the camera
+    assert seen[cell(-0.15, 0.1)]  # the vehicle's own cells (its swept radius)
+    assert LocalGrid(o_map, origin, obs.res_m, known).unseen_distance(np.array([[3.7, 0.0]]))[0] == 0.0
+    sensing.reset()
+    assert sensing.last_known is None
+
+    class Hover:
+        name = "hover"
+
+        def reset(self, goal):
+            self.known = []
+
+        def plan(self, o):
+            self.known.append(o.o_known)
+            return Trajectory.hold(o.stamp_s, o.pos_ned_m)
+
+    for source, has in ((CameraSensing(world, obs), True), (OracleSensing(world, obs), False)):
+        hover = Hover()
+        fly(world, hover, source, obs, EpisodeConfig(time_limit_s=1.5), DynamicsConfig())
+        assert hover.known and all((k is not None) == has for k in hover.known)
