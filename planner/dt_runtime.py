@@ -54,10 +54,11 @@ class DTRuntimeConfig:
     known space is the vehicle's own cells and the camera's cone, whose edge lies under 0.3 m from a forward
     plan's first 0.45 m, and with the plain floor a third of the dev grid flights never took off. Withheld as
     ``unseen``. 0 = off, and where the map source knows everything (the oracle) it does nothing."""
-    unseen_free_m: float = field(default=0.1, metadata={"min": 0.0})
-    """Points this close to the plan's start are not held to ``unseen_clearance_m`` (the vehicle's own cell).
-    Larger is not safer: with 0.3 and 0.5, slow plans whose checked points all lay that close to their start
-    closed in on unobserved space unchecked, and two of them ended in collisions (dev worlds, D35)."""
+    unseen_free_m: float = field(default=0.0, metadata={"min": 0.0})
+    """Points this close to the plan's start are not held to ``unseen_clearance_m``. None need be: the floor
+    relative to the start already lets a plan from rest leave. An exemption is not safer: with 0.5, 0.3 and
+    0.1 m, slow plans whose checked points all lay that close to their start closed in on unobserved space
+    unchecked, and three of them ended in collisions (dev worlds, D35)."""
     restart_withheld: bool = True
     """When the plan is withheld, the context restarts from the newest step and the DT is asked again at once
     (the symmetric retries, if needed, then see that one-step context). Stopped in front of an obstacle, the

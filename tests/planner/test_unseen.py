@@ -91,3 +91,11 @@ def test_unseen_clearance_measures_to_the_nearest_unobserved_column():
     occupied[i, j, 3] = 1  # a mapped return is observed, whatever the known mask says
     grid = LocalGrid(occupied, obs.map_origin_ned_m, obs.map_res_m, obs.o_known)
     assert grid.unseen_distance(np.array([[11.05, 10.05]]))[0] > 1.0
+
+
+def test_a_slow_plan_closing_in_is_withheld_however_short(planner):
+    near = observe([(9.6, 10.4, 10.25, 10.6)])  # 0.25 m east of the start
+    creep = straight(near, np.array([0.0, 0.06, 0.0]))  # 0.09 m in the 1.5 s checked: all of it near the start
+    assert planner.cfg.unseen_free_m < 0.05
+    assert planner._check(creep, near) == "unseen"
+    assert planner._check(straight(near, np.array([0.0, -0.06, 0.0])), near) is None  # creeping away is fine
