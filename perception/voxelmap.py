@@ -22,6 +22,7 @@ be ~100× slower.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -156,7 +157,7 @@ class RollingVoxelMap:
         them, since they entered the map; cells outside the map are not."""
         return self._cut(self.known, pos_ned_m, shape, res_m)[0]
 
-    def _cut(self, layer, pos_ned_m: np.ndarray, shape: tuple[int, int, int] | None,
+    def _cut(self, layer: Callable[[], np.ndarray], pos_ned_m: np.ndarray, shape: tuple[int, int, int] | None,
              res_m: float | None) -> tuple[np.ndarray, np.ndarray]:
         """(bool (shape), origin): ``layer()`` (window order) cut to the window around ``pos_ned_m``."""
         shape = self.shape if shape is None else tuple(int(n) for n in shape)

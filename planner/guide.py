@@ -36,7 +36,7 @@ def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> 
     metre where the clearance is at least ``clearance_m``, up to 1 + ``toll`` at an obstacle, so that a vehicle
     already inside that margin finds its way out; occupied cells are impassable. The new target lies toward the
     farthest vertex of that path, within the target's distance, that the vehicle sees in a straight line, at the
-    target's distance and height."""
+    target's distance (or less, to stay inside the window) and height."""
     grid = LocalGrid.from_observation(obs)
     pos = np.asarray(obs.pos_ned_m, dtype=float)
     target = np.asarray(obs.local_target_ned_m, dtype=float)
@@ -57,5 +57,8 @@ def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> 
     for p in path[along <= reach][::-1]:
         if np.linalg.norm(p - here) >= 2 * grid.res and in_sight(grid, here, p, clearance_m):
             u = (p - here) / np.linalg.norm(p - here)
-            return np.array([here[0] + reach * u[0], here[1] + reach * u[1], target[2]])
+            # Turned, the target must still lie inside the window (as the straight one does, with a margin).
+            half = np.asarray(grid.shape2d) * grid.res / 2.0 - 2 * grid.res
+            dist = min(reach, float(np.min(half / np.maximum(np.abs(u), 1e-9))))
+            return np.array([here[0] + dist * u[0], here[1] + dist * u[1], target[2]])
     return None

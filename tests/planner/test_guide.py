@@ -93,3 +93,17 @@ def test_the_dt_is_shown_the_guided_target_and_judged_against_it(model):
     speed = np.linalg.norm(obs.target_vel_ned_m_s)
     vel = shown[0.35][1][6:9]
     assert np.isclose(np.linalg.norm(vel), speed) and vel[1] * (guided[1] - START[1]) > 0
+
+
+def test_a_turned_target_stays_inside_a_small_window():
+    cfg = ObservationConfig(shape=(40, 40, 10))  # +-2 m: the straight target, diagonal, lies 2.26 m out
+    goal = np.array([30.0, 30.0, -1.5])
+    world = World(WorldSpec("test", 0, {}, tuple(START), tuple(goal), ((0.0, 40.0), (0.0, 40.0)),
+                            (cylinder((11.0, 11.0), 0.4, 4.0),)))
+    origin = window_origin(START, cfg.shape, cfg.res_m)
+    o_map = world.occupancy(origin, cfg.shape, cfg.res_m).astype(np.uint8)
+    obs = build_observation(3.0, o_map, origin, START, np.zeros(3), np.zeros(3), goal, cfg)
+    target = guided_target(obs, 0.35)
+    assert target is not None
+    assert np.abs(target[:2] - START[:2]).max() <= 2.0 - 0.2 + 1e-9
+    assert np.linalg.norm(target[:2] - START[:2]) < np.linalg.norm(obs.local_target_ned_m[:2] - START[:2])
