@@ -22,7 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from flightstack.planners import make_sensing
-from flightstack.settings import load_sim_config
+from flightstack.settings import SimConfig, load_sim_config
 from perception.voxelmap import RollingVoxelMap
 from planner.localgrid import LocalGrid
 from sim.dynamics import VehicleState
@@ -36,12 +36,10 @@ class ProtectedMap(RollingVoxelMap):
         super()._apply(hit_w, free_w & ~ndimage.binary_dilation(hit_w))
 
 
-def replay(doc: dict, protect: bool, radius_m: float, near_m: float, gap_m: float) -> dict:
-    w = doc["world"]
-    world = World(WorldSpec(w["generator"], w["seed"], w["params"], tuple(w["start_ned_m"]), tuple(w["goal_ned_m"]),
-                            tuple(tuple(b) for b in w["bounds_m"]), tuple(w["obstacles"])))
-    sim = load_sim_config()
-    sensing = make_sensing("camera", world, sim.observation, seed=w["seed"])
+def replay(doc: dict, sim: SimConfig, protect: bool, radius_m: float, near_m: float, gap_m: float) -> dict:
+    spec = WorldSpec.from_json(doc["world"])
+    world = World(spec)
+    sensing = make_sensing("camera", world, sim.observation, seed=spec.seed)
     if protect:
         sensing.map = ProtectedMap(sensing.map_cfg)
     sensing.reset()
@@ -77,11 +75,13 @@ def main() -> None:
     files = sorted((Path(args.run) / "episodes").glob(args.glob))
     if not files:
         raise SystemExit(f"no episode files match {args.glob} in {args.run}/episodes")
+    sim = load_sim_config()
     result = {"episodes": len(files)}
     for name, protect in [("base", False)] + ([("protected", True)] if args.protect else []):
         tot = {"windows": 0, "near_free_cells": 0, "overstated": 0, "occupied_cells": 0}
         for f in files:
-            for key, v in replay(json.loads(f.read_text()), protect, args.radius_m, args.near_m, args.gap_m).items():
+            counts = replay(json.loads(f.read_text()), sim, protect, args.radius_m, args.near_m, args.gap_m)
+            for key, v in counts.items():
                 tot[key] += v
         tot["overstated_frac"] = round(tot["overstated"] / max(tot["near_free_cells"], 1), 4)
         tot["occupied_per_window"] = round(tot["occupied_cells"] / max(tot["windows"], 1), 1)
