@@ -52,3 +52,5 @@ dt:                         # the DT planner's runtime (the model itself is desc
                             #   show the DT a target turned round it (D35; 0.35 measured); 0 = off
   unseen_clearance_m: 0     # > 0: a plan is not returned if it comes this close to space the camera never observed
   unseen_free_m: 0          #   (or closer than it starts), past this from its start (D35; 0.3 measured); 0 = off
+  check_struck: false       # true: the check, repairs and guide count occupied every cell that has held a camera
+                            #   return, though rays cleared it since (D36); the DT still sees its usual map

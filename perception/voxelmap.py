@@ -68,6 +68,7 @@ class RollingVoxelMap:
         self._l_occ = np.float32(logit(self.cfg.p_occ))
         self._lo = np.zeros(self.shape, np.float32)  # storage order: world cell g lives at g mod shape
         self._known = np.zeros(self.shape, bool)
+        self._struck = np.zeros(self.shape, bool)
         self._corner: np.ndarray | None = None
         self._tree: cKDTree | None = None
         self._tree_ok = False
@@ -78,6 +79,7 @@ class RollingVoxelMap:
         """Forget everything (all cells unknown) and the window position."""
         self._lo[:] = 0.0
         self._known[:] = False
+        self._struck[:] = False
         self._corner = None
         self._tree_ok = False
         self.frames = 0
@@ -105,6 +107,7 @@ class RollingVoxelMap:
             if np.any(np.abs(delta) >= self._n):
                 self._lo[:] = 0.0
                 self._known[:] = False
+                self._struck[:] = False
             else:
                 for axis in range(3):
                     self._reset_entering(axis, int(corner[axis]), int(delta[axis]))
@@ -123,6 +126,7 @@ class RollingVoxelMap:
         index[axis] = slots
         self._lo[tuple(index)] = 0.0
         self._known[tuple(index)] = False
+        self._struck[tuple(index)] = False
 
     def _to_window(self, storage: np.ndarray) -> np.ndarray:
         return np.roll(storage, tuple(int(v) for v in -(self._corner % self._n)), axis=(0, 1, 2))
@@ -138,6 +142,11 @@ class RollingVoxelMap:
     def known(self) -> np.ndarray:
         """(nx, ny, nz) bool in window order: the cell has been observed since it entered the window."""
         return self._to_window(self._known)
+
+    def struck(self) -> np.ndarray:
+        """(nx, ny, nz) bool in window order: the cell has held a return since it entered the window, whatever
+        rays have crossed it since (occupancy can forget a surface seen side-on; this does not)."""
+        return self._to_window(self._struck)
 
     def log_odds(self) -> np.ndarray:
         """(nx, ny, nz) float32 log-odds in window order (0 = unknown)."""
@@ -156,6 +165,11 @@ class RollingVoxelMap:
         """Which cells of the same window (bool (shape)) have been observed, a return in them or a ray through
         them, since they entered the map; cells outside the map are not."""
         return self._cut(self.known, pos_ned_m, shape, res_m)[0]
+
+    def struck_window(self, pos_ned_m: np.ndarray, shape: tuple[int, int, int] | None = None,
+                      res_m: float | None = None) -> np.ndarray:
+        """Which cells of the same window (bool (shape)) have held a return since they entered the map."""
+        return self._cut(self.struck, pos_ned_m, shape, res_m)[0]
 
     def _cut(self, layer: Callable[[], np.ndarray], pos_ned_m: np.ndarray, shape: tuple[int, int, int] | None,
              res_m: float | None) -> tuple[np.ndarray, np.ndarray]:
@@ -310,6 +324,7 @@ class RollingVoxelMap:
         np.add(lo, self._l_hit, out=lo, where=hit)
         np.minimum(lo, self._l_max, out=lo, where=hit)
         self._known |= hit | free
+        self._struck |= hit
         self._tree_ok = False
 
 

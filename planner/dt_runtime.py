@@ -90,6 +90,11 @@ class DTRuntimeConfig:
     target at the same distance turned toward the farthest point in sight along the least-cost way round on the
     local map (``planner.guide``; docs/decisions.md D35), and its plans are judged against that target. 0 = off:
     the target on the straight segment toward the goal, as in the training data."""
+    check_struck: bool = False
+    """The plan check, its repairs and the guide count occupied every cell that has held a camera return since it
+    entered the map (``Observation.o_struck``), though rays have cleared it since; the DT still sees the map it was
+    trained on. A pillar's side seen at a grazing angle gets few returns and many rays past it, so the occupancy
+    map forgets part of it (docs/decisions.md D36). False = off; the oracle has nothing to add."""
     symmetric_retries: bool = True
     """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
     other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer

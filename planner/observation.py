@@ -67,6 +67,10 @@ class Observation:
     o_known: np.ndarray | None = None
     """(nx, ny, nz) bool, same window as ``o_map``: the cell has been observed (a return in it or a ray through
     it). None where the map source knows everything (the oracle). Not a model input: the plan check's."""
+    o_struck: np.ndarray | None = None
+    """(nx, ny, nz) bool, same window: the cell has held a camera return since it entered the map, whatever rays
+    crossed it since (``RollingVoxelMap.struck_window``). None for the oracle. Not a model input: the plan check's
+    (``dt.check_struck``)."""
 
     @property
     def o_target(self) -> np.ndarray:
@@ -78,12 +82,13 @@ class Observation:
 def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                       vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray, goal_ned_m: np.ndarray,
                       cfg: ObservationConfig, yaw_rad: float | None = None,
-                      o_known: np.ndarray | None = None) -> Observation:
+                      o_known: np.ndarray | None = None, o_struck: np.ndarray | None = None) -> Observation:
     """Assemble an observation: local target and target velocity from the reference state and the goal."""
     if o_map.shape != tuple(cfg.shape):
         raise ValueError(f"o_map has shape {o_map.shape}, expected {tuple(cfg.shape)}")
-    if o_known is not None and o_known.shape != o_map.shape:
-        raise ValueError(f"o_known has shape {o_known.shape}, o_map {o_map.shape}")
+    for name, layer in (("o_known", o_known), ("o_struck", o_struck)):
+        if layer is not None and layer.shape != o_map.shape:
+            raise ValueError(f"{name} has shape {layer.shape}, o_map {o_map.shape}")
     pos = np.asarray(pos_ned_m, dtype=float)
     target = local_target(pos, goal_ned_m, cfg)
     delta = target - pos
@@ -92,4 +97,4 @@ def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.nd
     return Observation(float(stamp_s), o_map, np.asarray(map_origin_ned_m, dtype=float), cfg.res_m, pos,
                        np.asarray(vel_ned_m_s, dtype=float), np.asarray(acc_ned_m_s2, dtype=float),
                        np.asarray(goal_ned_m, dtype=float), target, target_vel,
-                       None if yaw_rad is None else float(yaw_rad), o_known)
+                       None if yaw_rad is None else float(yaw_rad), o_known, o_struck)

@@ -128,8 +128,10 @@ class DTPlanner:
         return self._last_latent
 
     def plan(self, obs: Observation) -> Trajectory | None:
-        obs = self._guided(obs)
         latent = self.encode(obs.o_map)
+        if self.cfg.check_struck and obs.o_struck is not None:  # the check's map, not the model's
+            obs = replace(obs, o_map=obs.o_map | obs.o_struck, o_struck=None)
+        obs = self._guided(obs)
         raw = np.array(obs.o_target, dtype=float)
         if self.planar:
             raw[2::3] = 0.0  # as in its data

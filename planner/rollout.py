@@ -98,7 +98,7 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
             ref_pos, ref_vel, ref_acc = state.pos_ned_m, state.vel_ned_m_s, state.acc_ned_m_s2
         o_map, origin = sensing.window(state)
         obs = build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, goal, obs_cfg, state.yaw_rad,
-                                getattr(sensing, "last_known", None))
+                                getattr(sensing, "last_known", None), getattr(sensing, "last_struck", None))
         t0 = time.perf_counter()
         new = planner.plan(obs)
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)

@@ -5,7 +5,9 @@ rolling voxel map at 2 Hz, with no planner, so that every map variant sees the s
 the cells within ``--radius-m`` of the vehicle that the map has observed and holds free, whose true distance to an
 obstacle surface is under ``--near-m``, and counts those whose mapped clearance exceeds the truth by more than
 ``--gap-m``. ``--protect`` also flies a variant in which cells next to a return are not cleared by the same frame's
-rays (docs/decisions.md D35). Prints JSON:
+rays (docs/decisions.md D35). Each replay also reports the same count for the map with every cell that has held a
+return since it entered the window counted occupied (``struck``, D36), and how many such cells lie farther than
+``--spurious-m`` from any surface. Prints JSON:
 
     .venv/bin/python scripts/map_error.py --run runs/dev --glob 'random-*-dt-rtg8.json' --protect
 
@@ -36,7 +38,12 @@ class ProtectedMap(RollingVoxelMap):
         super()._apply(hit_w, free_w & ~ndimage.binary_dilation(hit_w))
 
 
-def replay(doc: dict, sim: SimConfig, protect: bool, radius_m: float, near_m: float, gap_m: float) -> dict:
+COUNTS = ("windows", "near_free_cells", "overstated", "occupied_cells", "struck_overstated", "struck_cells",
+          "struck_extra_columns", "struck_spurious_columns")
+
+
+def replay(doc: dict, sim: SimConfig, protect: bool, radius_m: float, near_m: float, gap_m: float,
+           spurious_m: float) -> dict:
     spec = WorldSpec.from_json(doc["world"])
     world = World(spec)
     sensing = make_sensing("camera", world, sim.observation, seed=spec.seed)
@@ -45,7 +52,7 @@ def replay(doc: dict, sim: SimConfig, protect: bool, radius_m: float, near_m: fl
     sensing.reset()
     t, pos, yaw = np.array(doc["t"]), np.array(doc["pos"]), np.array(doc["yaw"])
     every = max(round(0.5 / max(t[1] - t[0], 1e-9)), 1)  # the 2 Hz plan rate
-    out = {"windows": 0, "near_free_cells": 0, "overstated": 0, "occupied_cells": 0}
+    out = dict.fromkeys(COUNTS, 0)
     for k in range(0, len(t), every):
         o_map, origin = sensing.window(VehicleState(float(t[k]), pos[k], np.zeros(3), np.zeros(3), float(yaw[k])))
         grid = LocalGrid(o_map, origin, sim.observation.res_m, sensing.last_known)
@@ -60,6 +67,17 @@ def replay(doc: dict, sim: SimConfig, protect: bool, radius_m: float, near_m: fl
         out["near_free_cells"] += int(near.sum())
         out["overstated"] += int((near & (mapped - true > gap_m)).sum())
         out["occupied_cells"] += int(o_map.sum())
+        struck = sensing.map.struck_window(pos[k], o_map.shape, sim.observation.res_m)
+        sgrid = LocalGrid(o_map | struck, origin, sim.observation.res_m)
+        free = ~sgrid.occupied[cells[:, 0], cells[:, 1]]
+        s_mapped = sgrid.clearance[cells[:, 0], cells[:, 1]]
+        out["struck_overstated"] += int((near & free & (s_mapped - true > gap_m)).sum())
+        out["struck_cells"] += int((o_map | struck).sum())
+        extra = np.argwhere(sgrid.occupied & ~grid.occupied)
+        e_xy = grid.to_xy(extra)
+        e_true = world.distance(np.column_stack([e_xy, np.full(len(e_xy), pos[k][2])]))
+        out["struck_spurious_columns"] += int((e_true > spurious_m).sum())
+        out["struck_extra_columns"] += len(extra)
     return out
 
 
@@ -71,20 +89,25 @@ def main() -> None:
     ap.add_argument("--radius-m", type=float, default=1.5)
     ap.add_argument("--near-m", type=float, default=0.4)
     ap.add_argument("--gap-m", type=float, default=0.05)
+    ap.add_argument("--spurious-m", type=float, default=0.15)
+    ap.add_argument("--limit", type=int, default=0, help="replay only the first N matching episodes")
     args = ap.parse_args()
-    files = sorted((Path(args.run) / "episodes").glob(args.glob))
+    files = sorted((Path(args.run) / "episodes").glob(args.glob))[:args.limit or None]
     if not files:
         raise SystemExit(f"no episode files match {args.glob} in {args.run}/episodes")
     sim = load_sim_config()
     result = {"episodes": len(files)}
     for name, protect in [("base", False)] + ([("protected", True)] if args.protect else []):
-        tot = {"windows": 0, "near_free_cells": 0, "overstated": 0, "occupied_cells": 0}
+        tot = dict.fromkeys(COUNTS, 0)
         for f in files:
-            counts = replay(json.loads(f.read_text()), sim, protect, args.radius_m, args.near_m, args.gap_m)
+            counts = replay(json.loads(f.read_text()), sim, protect, args.radius_m, args.near_m, args.gap_m,
+                            args.spurious_m)
             for key, v in counts.items():
                 tot[key] += v
         tot["overstated_frac"] = round(tot["overstated"] / max(tot["near_free_cells"], 1), 4)
         tot["occupied_per_window"] = round(tot["occupied_cells"] / max(tot["windows"], 1), 1)
+        tot["struck_overstated_frac"] = round(tot["struck_overstated"] / max(tot["near_free_cells"], 1), 4)
+        tot["struck_per_window"] = round(tot["struck_cells"] / max(tot["windows"], 1), 1)
         result[name] = tot
     print(json.dumps(result, indent=2))
 

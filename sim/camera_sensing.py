@@ -55,6 +55,8 @@ class CameraSensing:
         self._last_stamp: float | None = None
         self.last_known: np.ndarray | None = None
         """Which cells of the last window the camera has observed (``RollingVoxelMap.known_window``)."""
+        self.last_struck: np.ndarray | None = None
+        """Which cells of the last window have held a return (``RollingVoxelMap.struck_window``)."""
 
     def reset(self) -> None:
         """Forget the map and the poses: a new flight starts blind."""
@@ -63,6 +65,7 @@ class CameraSensing:
         self.history.clear()
         self._last_stamp = None
         self.last_known = None
+        self.last_struck = None
 
     def window(self, state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
         """(o_map uint8, origin) of the window centred on the vehicle, from what the camera has seen so far."""
@@ -84,4 +87,5 @@ class CameraSensing:
         self.map.move_to(state.pos_ned_m)
         shape = tuple(self.obs_cfg.shape)
         self.last_known = self.map.known_window(state.pos_ned_m, shape, self.obs_cfg.res_m)
+        self.last_struck = self.map.struck_window(state.pos_ned_m, shape, self.obs_cfg.res_m)
         return self.map.window(state.pos_ned_m, shape, self.obs_cfg.res_m)
