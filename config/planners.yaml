@@ -48,9 +48,9 @@ dt:                         # the DT planner's runtime (the model itself is desc
                             #   passing one ending nearest the local target; "continue": nearest the last plan
                             #   flown where it ends (D33)
   goal_pick_m: 3.0          #   within 3 m of the goal: the passing mode ending nearest it (D34); 0 = off
-  guide_clearance_m: 0      # > 0: where the straight way to the local target comes this close to a mapped obstacle,
-                            #   show the DT a target turned round it (D35; 0.35 measured); 0 = off
-  unseen_clearance_m: 0     # > 0: a plan is not returned if it comes this close to space the camera never observed
-  unseen_free_m: 0          #   (or closer than it starts), past this from its start (D35; 0.3 measured); 0 = off
-  check_struck: false       # true: the check, repairs and guide count occupied every cell that has held a camera
+  guide_clearance_m: 0.35   # where the straight way to the local target comes this close to a mapped obstacle,
+                            #   show the DT a target turned round it (D35, default since D36); 0 = off
+  unseen_clearance_m: 0.3   # a plan is not returned if it comes this close to space the camera never observed
+  unseen_free_m: 0          #   (or closer than it starts), past this from its start (D35, default since D36); 0 = off
+  check_struck: true        # the check, repairs and guide count occupied every cell that has held a camera
                             #   return, though rays cleared it since (D36); the DT still sees its usual map

@@ -46,7 +46,7 @@ class DTRuntimeConfig:
     flew into the pillar's unmapped back (dev world, docs/decisions.md D30)."""
     view_free_m: float = field(default=0.15, metadata={"min": 0.0})
     """Points this close to the plan's start are not held to the view (the vehicle's own cell and its edge)."""
-    unseen_clearance_m: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    unseen_clearance_m: float = field(default=0.3, metadata={"min": 0.0, "max": 1.0})
     """A plan may not come closer than this to space the camera has not observed (no return in it, no ray through
     it, ``Observation.o_known``), past ``unseen_free_m`` from its start: an obstacle can stand there unmapped,
     such as the far side of one the vehicle flies round, which the camera only saw from the front (docs/
@@ -85,16 +85,18 @@ class DTRuntimeConfig:
     nearest the goal (the local target, which is the goal itself within the observation's horizon), so that a
     several-mode model stops there rather than flying past on its likeliest mode (docs/decisions.md D34; a
     one-mode model has nothing to pick). 0 = off."""
-    guide_clearance_m: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    guide_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 1.0})
     """When the straight way to the local target comes closer than this to a known obstacle, the DT is shown a
     target at the same distance turned toward the farthest point in sight along the least-cost way round on the
     local map (``planner.guide``; docs/decisions.md D35), and its plans are judged against that target. 0 = off:
     the target on the straight segment toward the goal, as in the training data."""
-    check_struck: bool = False
+    check_struck: bool = True
     """The plan check, its repairs and the guide count occupied every cell that has held a camera return since it
     entered the map (``Observation.o_struck``), though rays have cleared it since; the DT still sees the map it was
     trained on. A pillar's side seen at a grazing angle gets few returns and many rays past it, so the occupancy
-    map forgets part of it (docs/decisions.md D36). False = off; the oracle has nothing to add."""
+    map forgets part of it (docs/decisions.md D36). False = off; the oracle has nothing to add. With the guide and
+    the unseen floor, the default since D36: 118 goals and no collision in 120 dev flights, against the shipped
+    runtime's 104 and 2."""
     symmetric_retries: bool = True
     """When the DT's plan fails the check, ask the same DT again with the whole context seen under each of the
     other 7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer

@@ -221,3 +221,26 @@ def test_the_vehicles_swept_cells_count_as_known_without_changing_occupancy():
     np.testing.assert_array_equal(m.occupied(), before)
     m.mark_known(np.array([50.0, 0.0, 0.0]), 0.25)  # far outside the window: nothing to mark, no error
     np.testing.assert_array_equal(m.known_window(np.zeros(3)), known)
+
+
+def test_a_struck_cell_stays_struck_when_rays_clear_it_and_is_forgotten_when_it_leaves():
+    m = RollingVoxelMap(VoxelMapConfig(shape=(40, 40, 10)))
+    m.move_to(np.zeros(3))
+    edge = np.array([1.05, 0.05, -0.05])
+    m.integrate_points(edge[None], np.zeros(3))  # one return at a pillar's edge, seen side-on
+    for _ in range(3):  # later rays pass through that cell to a return behind it
+        m.integrate_points(np.array([[1.85, 0.05, -0.05]]), np.zeros(3))
+    origin = m.window(np.zeros(3))[1]
+    cell = tuple(np.floor((edge - origin) / RES).astype(int))
+    assert not m.window(np.zeros(3))[0][cell]  # the occupancy map has forgotten it
+    struck = m.struck_window(np.zeros(3))
+    assert struck[cell] and struck[tuple(np.floor((np.array([1.85, 0.05, -0.05]) - origin) / RES).astype(int))]
+    assert struck.sum() == 2  # the cells the rays only crossed were never struck
+    np.testing.assert_array_equal(m.struck_window(np.zeros(3)), m.struck())
+    m.move_to(np.array([-3.0, 0.0, 0.0]))  # the edge cell leaves the window and re-enters unknown
+    m.move_to(np.zeros(3))
+    assert not m.struck_window(np.zeros(3)).any()
+    m.integrate_points(edge[None], np.zeros(3))
+    m.reset()
+    m.move_to(np.zeros(3))
+    assert not m.struck_window(np.zeros(3)).any()

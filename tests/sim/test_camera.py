@@ -187,20 +187,25 @@ def test_camera_sensing_says_what_it_has_observed_and_the_rollout_passes_it_on()
     assert not seen[cell(-2.0, 0.0)]  # behind the camera
     assert seen[cell(-0.15, 0.1)]  # the vehicle's own cells (its swept radius)
     assert LocalGrid(o_map, origin, obs.res_m, known).unseen_distance(np.array([[3.7, 0.0]]))[0] == 0.0
+    struck = sensing.last_struck
+    assert struck.shape == o_map.shape and not (o_map.astype(bool) & ~struck).any()  # occupied cells were struck
+    assert struck.any(axis=2)[cell(2.55, 0.0)] and not struck.any(axis=2)[cell(1.5, 0.0)]  # the face, not before it
     sensing.reset()
-    assert sensing.last_known is None
+    assert sensing.last_known is None and sensing.last_struck is None
 
     class Hover:
         name = "hover"
 
         def reset(self, goal):
-            self.known = []
+            self.known, self.struck = [], []
 
         def plan(self, o):
             self.known.append(o.o_known)
+            self.struck.append(o.o_struck)
             return Trajectory.hold(o.stamp_s, o.pos_ned_m)
 
     for source, has in ((CameraSensing(world, obs), True), (OracleSensing(world, obs), False)):
         hover = Hover()
         fly(world, hover, source, obs, EpisodeConfig(time_limit_s=1.5), DynamicsConfig())
         assert hover.known and all((k is not None) == has for k in hover.known)
+        assert all((k is not None) == has for k in hover.struck)
