@@ -54,11 +54,33 @@ def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> 
         return None
     along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     along += np.linalg.norm(path[0] - here)
-    for p in path[along <= reach][::-1]:
-        if np.linalg.norm(p - here) >= 2 * grid.res and in_sight(grid, here, p, clearance_m):
-            u = (p - here) / np.linalg.norm(p - here)
-            # Turned, the target must still lie inside the window (as the straight one does, with a margin).
-            half = np.asarray(grid.shape2d) * grid.res / 2.0 - 2 * grid.res
-            dist = min(reach, float(np.min(half / np.maximum(np.abs(u), 1e-9))))
-            return np.array([here[0] + dist * u[0], here[1] + dist * u[1], target[2]])
+    cands = path[along <= reach][::-1]
+    cands = cands[np.linalg.norm(cands - here, axis=1) >= 2 * grid.res]
+    first = _first_in_sight(grid, here, cands, clearance_m)
+    if first is None:
+        return None
+    p = cands[first]
+    u = (p - here) / np.linalg.norm(p - here)
+    # Turned, the target must still lie inside the window (as the straight one does, with a margin).
+    half = np.asarray(grid.shape2d) * grid.res / 2.0 - 2 * grid.res
+    dist = min(reach, float(np.min(half / np.maximum(np.abs(u), 1e-9))))
+    return np.array([here[0] + dist * u[0], here[1] + dist * u[1], target[2]])
+
+
+def _first_in_sight(grid: LocalGrid, a_xy: np.ndarray, cands: np.ndarray, clearance_m: float,
+                    batch: int = 16) -> int | None:
+    """Index of the first of ``cands`` (n, 2) that :func:`in_sight` passes from ``a_xy``, or None: the same
+    sight lines and test, asked of the map ``batch`` lines at a time (one map query per batch, not per line)."""
+    for s in range(0, len(cands), batch):
+        lines = []
+        for b_xy in cands[s:s + batch]:
+            n = max(int(np.ceil(np.linalg.norm(b_xy - a_xy) / _STEP_M)), 1)
+            lines.append(a_xy + np.linspace(0.0, 1.0, n + 1)[:, None] * (b_xy - a_xy))
+        d = grid.distance(np.concatenate(lines))
+        lo = 0
+        for i, line in enumerate(lines):
+            di = d[lo:lo + len(line)]
+            lo += len(line)
+            if np.all(di >= min(clearance_m, di[0]) - 1e-6):
+                return s + i
     return None

@@ -39,6 +39,14 @@ class LocalGrid:
         LocalGrid._last = (obs, grid)
         return grid
 
+    @classmethod
+    def carry_over(cls, old: Observation, new: Observation) -> None:
+        """``new`` is ``old`` with another target (the same map arrays): it gets ``old``'s grid, if that is the
+        newest, rather than its distance fields computed again."""
+        last = LocalGrid._last
+        if last is not None and last[0] is old:
+            LocalGrid._last = (new, last[1])
+
     # -- geometry ----------------------------------------------------------------------------------------------
     def to_cell(self, xy: np.ndarray) -> np.ndarray:
         """Integer cell (i, j) of each horizontal point (n, 2), unclipped."""

@@ -171,7 +171,9 @@ class DTPlanner:
         self.last_guided = True
         speed = float(np.linalg.norm(obs.target_vel_ned_m_s))
         delta = target - np.asarray(obs.pos_ned_m, dtype=float)
-        return replace(obs, local_target_ned_m=target, target_vel_ned_m_s=delta / np.linalg.norm(delta) * speed)
+        guided = replace(obs, local_target_ned_m=target, target_vel_ned_m_s=delta / np.linalg.norm(delta) * speed)
+        LocalGrid.carry_over(obs, guided)
+        return guided
 
     def _trajectory(self, action: np.ndarray, obs: Observation) -> Trajectory:
         """The plan of a raw action (9,) a3..a5 from the observation's reference state."""
