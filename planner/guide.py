@@ -22,10 +22,7 @@ _STEP_M = 0.05
 def in_sight(grid: LocalGrid, a_xy: np.ndarray, b_xy: np.ndarray, clearance_m: float) -> bool:
     """Whether the straight way from ``a_xy`` to ``b_xy`` keeps ``clearance_m`` on the map, or where ``a_xy`` is
     already closer, never comes closer than there."""
-    n = max(int(np.ceil(np.linalg.norm(b_xy - a_xy) / _STEP_M)), 1)
-    pts = a_xy + np.linspace(0.0, 1.0, n + 1)[:, None] * (b_xy - a_xy)
-    d = grid.distance(pts)
-    return bool(np.all(d >= min(clearance_m, d[0]) - 1e-6))
+    return _first_in_sight(grid, a_xy, np.asarray(b_xy, dtype=float)[None], clearance_m) == 0
 
 
 def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> np.ndarray | None:
@@ -69,8 +66,8 @@ def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> 
 
 def _first_in_sight(grid: LocalGrid, a_xy: np.ndarray, cands: np.ndarray, clearance_m: float,
                     batch: int = 16) -> int | None:
-    """Index of the first of ``cands`` (n, 2) that :func:`in_sight` passes from ``a_xy``, or None: the same
-    sight lines and test, asked of the map ``batch`` lines at a time (one map query per batch, not per line)."""
+    """Index of the first of ``cands`` (n, 2) in sight from ``a_xy`` (as :func:`in_sight` says), or None. Each
+    sight line is sampled every ``_STEP_M``; the map is asked ``batch`` lines at a time, one query per batch."""
     for s in range(0, len(cands), batch):
         lines = []
         for b_xy in cands[s:s + batch]:

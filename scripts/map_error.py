@@ -67,12 +67,12 @@ def replay(doc: dict, sim: SimConfig, protect: bool, radius_m: float, near_m: fl
         out["near_free_cells"] += int(near.sum())
         out["overstated"] += int((near & (mapped - true > gap_m)).sum())
         out["occupied_cells"] += int(o_map.sum())
-        struck = sensing.map.struck_window(pos[k], o_map.shape, sim.observation.res_m)
-        sgrid = LocalGrid(o_map | struck, origin, sim.observation.res_m)
+        check_map = o_map | sensing.last_struck  # what the plan check sees with dt.check_struck
+        sgrid = LocalGrid(check_map, origin, sim.observation.res_m)
         free = ~sgrid.occupied[cells[:, 0], cells[:, 1]]
         s_mapped = sgrid.clearance[cells[:, 0], cells[:, 1]]
         out["struck_overstated"] += int((near & free & (s_mapped - true > gap_m)).sum())
-        out["struck_cells"] += int((o_map | struck).sum())
+        out["struck_cells"] += int(check_map.sum())
         extra = np.argwhere(sgrid.occupied & ~grid.occupied)
         e_xy = grid.to_xy(extra)
         e_true = world.distance(np.column_stack([e_xy, np.full(len(e_xy), pos[k][2])]))
