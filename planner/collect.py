@@ -45,6 +45,11 @@ class CollectConfig:
     medial_inflation_m: tuple[float, float] = field(default=(0.5, 1.2), metadata={"min": 0.1})
     ego_clearance_m: tuple[float, float] = field(default=(0.3, 1.0), metadata={"min": 0.05})
     vigo_d_thresh_m: tuple[float, float] = field(default=(0.35, 1.0), metadata={"min": 0.05})
+    style_speed_m_s: tuple[float, float] = field(default=(0.8, 0.8), metadata={"min": 0.1, "max": 5.0})
+    """With styles, the expert's cruise speed too: the first value at the widest margin (style 1), the second at
+    the closest (style 0), linear between, so that in the data closeness and speed go together and a high RTG can
+    ask for both (docs/decisions.md D37). Equal values: every expert at that speed (the paper's 0.8 m/s), and the
+    style holds the margin alone, as before."""
     perturb_fraction: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Share of trajectories with injected detours (docs/decisions.md D22): now and then, for a few steps, a
     plan straight at the local target flies instead of the expert's, as the DT flies when it ignores an
@@ -195,15 +200,20 @@ def draw_style(job: TrajectoryJob, cfg: CollectConfig) -> dict[str, float]:
     _, name, range_field = STYLE_FIELDS[job.expert]
     lo, hi = getattr(cfg, range_field)
     s = float(np.random.default_rng([job.world_seed, job.index, 13]).random())
-    return {"style": round(s, 4), name: round(lo + s * (hi - lo), 4)}
+    style = {"style": round(s, 4), name: round(lo + s * (hi - lo), 4)}
+    wide, close = cfg.style_speed_m_s
+    if wide != close:
+        style["speed_m_s"] = round(close + s * (wide - close), 4)
+    return style
 
 
 def styled(planners_cfg: Any, expert: str, style: dict[str, float]) -> Any:
-    """The planners config with the expert's margin set to the style's value."""
+    """The planners config with the expert's margin (and speed, if the style sets one) set to the style's."""
     if not style:
         return planners_cfg
     section, name, _ = STYLE_FIELDS[expert]
-    sub = dataclasses.replace(getattr(planners_cfg, section), **{name: style[name]})
+    sub = dataclasses.replace(getattr(planners_cfg, section), **{k: style[k] for k in (name, "speed_m_s")
+                                                                  if k in style})
     return dataclasses.replace(planners_cfg, **{section: sub})
 
 

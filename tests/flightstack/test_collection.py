@@ -27,3 +27,25 @@ def test_expert_settings_block_a_resume(tmp_path):
     retuned_ego = dataclasses.replace(base, ego=dataclasses.replace(base.ego, speed_m_s=base.ego.speed_m_s + 0.1))
     with pytest.raises(CollectError, match="planners differ"):
         prepare(tmp_path, _of(retuned_ego))
+
+
+def test_a_style_can_tie_the_experts_speed_to_their_margin():
+    from flightstack.planners import make_planner
+    from planner.collect import TrajectoryJob, draw_style, styled
+
+    jobs = [TrajectoryJob(i, "grid", 7 + i // 10, expert, "oracle") for i in range(40)
+            for expert in ("medial", "ego", "vigo")]
+    plain = CollectConfig()
+    assert all("speed_m_s" not in draw_style(j, plain) for j in jobs)  # equal speeds: the margin alone, as before
+    tied = dataclasses.replace(plain, style_speed_m_s=(0.6, 1.1))
+    base = PlannersConfig()
+    for job in jobs:
+        style = draw_style(job, tied)
+        assert style["style"] == draw_style(job, plain)["style"]  # the same draw, only a speed added
+        assert style["speed_m_s"] == pytest.approx(1.1 - 0.5 * style["style"], abs=1e-4)  # close margin: fast
+        cfg = make_planner(job.expert, styled(base, job.expert, style)).cfg
+        assert cfg.speed_m_s == style["speed_m_s"]
+        margin = next(k for k in style if k not in ("style", "speed_m_s"))
+        assert getattr(cfg, margin) == style[margin]
+    styles = [draw_style(j, tied) for j in jobs]
+    assert min(s["speed_m_s"] for s in styles) < 0.7 and max(s["speed_m_s"] for s in styles) > 1.0
