@@ -48,8 +48,8 @@ class CollectConfig:
     style_speed_m_s: tuple[float, float] = field(default=(0.8, 0.8), metadata={"min": 0.1, "max": 5.0})
     """With styles, the expert's cruise speed too: the first value at the widest margin (style 1), the second at
     the closest (style 0), linear between, so that in the data closeness and speed go together and a high RTG can
-    ask for both (docs/decisions.md D37). Equal values: every expert at that speed (the paper's 0.8 m/s), and the
-    style holds the margin alone, as before."""
+    ask for both (docs/decisions.md D37). Equal values: the style holds the margin alone, as before, and each expert
+    flies its own ``speed_m_s`` from the planners config (the paper's 0.8 m/s)."""
     perturb_fraction: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Share of trajectories with injected detours (docs/decisions.md D22): now and then, for a few steps, a
     plan straight at the local target flies instead of the expert's, as the DT flies when it ignores an
