@@ -14,6 +14,7 @@ import torch
 
 from planner.card import CARD_FILE, CARD_FORMAT, sha256_of
 from planner.dt_model import DecisionTransformer, MapEncoder
+from planner.reward import rtg_units
 from planner.train_data import Normalization, StepData, window_inputs
 
 DT_INPUTS = ("rtg", "latent", "target", "action", "mask")
@@ -93,7 +94,8 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
     rtg_range = [round(float(rtg_user.min()), 4), round(float(rtg_user.max()), 4)]
     rtg_default = round(float(np.median(rtg_user)), 4)
     source = training.get("init_from")
-    if source:  # fine-tuned: it has seen its source's data too, and its RTG knob keeps the source's default
+    if source and source["rtg_range"]:  # fine-tuned on the same reward: it has seen its source's data too, and
+        # its RTG knob keeps the source's default
         rtg_range = [min(rtg_range[0], source["rtg_range"][0]), max(rtg_range[1], source["rtg_range"][1])]
         rtg_default = source["rtg_default"]
     card = {
@@ -108,7 +110,8 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
                         "scale": norm.action_scale.tolist(), "layout": "a3,a4,a5 for x, then y, then z"},
         "target_norm": {"mean": norm.target_mean.tolist(), "std": norm.target_std.tolist()},
         "rtg_scale": norm.rtg_scale, "rtg_norm": norm.rtg_norm,
-        "rtg_units": f"N-step return in occupied cells within delta, divided by {norm.rtg_scale:g}",
+        "rtg_units": rtg_units(cfg.reward_progress_per_m, norm.rtg_scale),
+        "reward_progress_per_m": cfg.reward_progress_per_m,
         "n_step": cfg.n_step if cfg.n_step is not None else "episode", "horizon_s": norm.horizon_s,
         "reward_timing": cfg.reward_timing, "context_actions": cfg.context_actions, "action_label": cfg.action_label,
         "rtg_range": rtg_range, "rtg_default": rtg_default,

@@ -2,6 +2,10 @@
 
 r_t = number of occupied cells (i, j, k) of o_map with ‖(i, j, k) − (w/2, h/2, d/2)‖ < δ (cells); more obstacles
 near the drone means a more direct, less conservative flight. G_t^N = r_t + … + r_{t+N−1}.
+
+With a progress weight w (cells per metre, ``reward_progress_per_m`` in the train config; 0, the paper's reward,
+by default) a step also earns w × the metres it brought the drone nearer the goal (docs/decisions.md D38): the
+paper's reward alone pays for slow, cluttered flight in this project's data (D37).
 """
 
 from __future__ import annotations
@@ -40,3 +44,21 @@ def n_step_rtg(rewards: np.ndarray, n: int | None) -> np.ndarray:
     c = np.concatenate([[0.0], np.cumsum(r)])
     end = np.minimum(np.arange(len(r)) + n, len(r))
     return c[end] - c[:len(r)]
+
+
+def progress_m(pos_ned_m: np.ndarray, goal_ned_m: np.ndarray) -> np.ndarray:
+    """(T,) metres step t brings the drone nearer the goal: ‖goal − p_t‖ − ‖goal − p_{t+1}‖, 0 for the last
+    step (its action flies no recorded step). Negative where a step flies away from the goal."""
+    p = np.asarray(pos_ned_m, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"pos_ned_m must be (T, 3), got shape {p.shape}")
+    d = np.linalg.norm(np.asarray(goal_ned_m, dtype=float)[None] - p, axis=1)
+    return np.concatenate([d[:-1] - d[1:], [0.0]])
+
+
+def rtg_units(progress_per_m: float, rtg_scale: float) -> str:
+    """The model card's words for what one unit of ``--rtg`` is."""
+    reward = "occupied cells within delta"
+    if progress_per_m:
+        reward += f" plus {progress_per_m:g} per metre flown nearer the goal"
+    return f"N-step return in {reward}, divided by {rtg_scale:g}"

@@ -7,6 +7,7 @@ Training only: imports torch.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import sys
@@ -27,6 +28,7 @@ from planner.train_data import (
     Normalization,
     StepData,
     fit_normalization,
+    fit_rtg_norm,
     load_steps,
     split_by_world,
     symmetries,
@@ -93,6 +95,9 @@ class TrainConfig:
     Records collected before plan_action existed only have the first."""
     reward_timing: str = field(default="next", metadata={"choices": ("next", "current")})
     """Step t's reward counts the window its action leads to (next, the MDP's r(s_t, a_t)) or its own window."""
+    reward_progress_per_m: float = field(default=0.0, metadata={"min": 0.0})
+    """Reward cells per metre a step brings the drone nearer the goal, added to the paper's count (D38); 0: the
+    paper's reward. A fine-tune (``--init-from``) with another value than its source refits the RTG divisor."""
     rtg_scale: float = field(default=100.0, metadata={"min": 1e-6})
     """Reward cells per RTG unit: ``--rtg 1`` asks for 100 occupied cells within δ over the next N steps."""
     action_length_m: float = field(default=1.6, metadata={"min": 0.01})
@@ -352,7 +357,7 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True,
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
     data = load_steps(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label,
-                      cfg.collision_cut_s)
+                      cfg.collision_cut_s, progress_per_m=cfg.reward_progress_per_m)
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")
@@ -368,6 +373,9 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True,
     latents = encode_all(enc, data, mats, progress=progress)
     if source is None:
         norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
+    elif source.get("train_config", {}).get("reward_progress_per_m", 0.0) != cfg.reward_progress_per_m:
+        norm = dataclasses.replace(norm, rtg_norm=fit_rtg_norm(data, tr[data.labelled(tr)], cfg.rtg_scale))
+        source = {**source, "rtg_range": None, "rtg_default": None}  # another reward: its RTG units do not carry
     model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init)
     t2 = time.perf_counter()
     if ae_hist:

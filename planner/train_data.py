@@ -14,7 +14,7 @@ import numpy as np
 
 from planner import quintic
 from planner.dataset import decode, load_manifest
-from planner.reward import n_step_rtg
+from planner.reward import n_step_rtg, progress_m
 
 
 @dataclass(eq=False)
@@ -28,6 +28,7 @@ class StepData:
     action: np.ndarray
     """(S, 9) raw a3..a5."""
     reward: np.ndarray
+    """(S,) the reward the RTG sums: the step's reward timing applied, progress added (D38)."""
     rtg_raw: np.ndarray
     """(S,) N-step return in reward cells."""
     traj_start: np.ndarray
@@ -97,12 +98,13 @@ def kept_steps(stamp_s: np.ndarray, outcome: str, collision_cut_s: float) -> int
 
 def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",),
                reward_timing: str = "next", action_label: str = "executed", collision_cut_s: float = 4.0,
-               min_steps: int = 4) -> StepData:
+               min_steps: int = 4, progress_per_m: float = 0.0) -> StepData:
     """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (a flight that
     timed out is not expert behaviour; one that collided is trained on up to ``collision_cut_s`` before its
     collision, see :func:`kept_steps`, if ``min_steps`` remain); ``n_step`` None = whole-episode RTG;
     ``action_label`` ``executed`` (the fit to the executed reference) or ``plan`` (the fit to the expert's own
-    plan)."""
+    plan); ``progress_per_m`` adds that many reward cells per metre each step brings the drone nearer the goal
+    (:func:`planner.reward.progress_m`, D38)."""
     if action_label not in ("executed", "plan"):
         raise ValueError(f"action_label must be 'executed' or 'plan', got {action_label!r}")
     manifest = load_manifest(root)
@@ -132,8 +134,11 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
         ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon, action_label)
         parts["action"].append(np.where(ok[:, None], action, 0.0))
         parts["ok"].append(ok)
-        parts["reward"].append(rec.reward)
-        parts["rtg"].append(n_step_rtg(step_rewards(rec.reward, reward_timing), n_step))
+        rewards = step_rewards(rec.reward, reward_timing).astype(float)
+        if progress_per_m:
+            rewards = rewards + progress_per_m * progress_m(rec.pos_ned_m, rec.meta["goal_ned_m"])
+        parts["reward"].append(rewards)
+        parts["rtg"].append(n_step_rtg(rewards, n_step))
         parts["start"].append(np.full(n, offset))
         parts["traj"].append(np.full(n, t))
         keys.append(f"{rec.meta['suite']}-{rec.meta['world_seed']}")
@@ -219,10 +224,13 @@ def fit_normalization(data: StepData, idx: np.ndarray, rtg_scale: float, action_
     a = np.abs(actions * scale)
     # 99.5th percentile maps to 0.8: tanh can still reach the rare larger actions, which are clipped at 0.999.
     action_scale = np.maximum(np.percentile(a, 99.5, axis=0) / 0.8, 1e-3)
-    rtg_user = data.rtg_raw[idx] / rtg_scale
-    rtg_norm = max(float(np.percentile(rtg_user, 95)), 1e-3)
     return Normalization(target.mean(axis=0), std, action_length_m, action_scale, data.horizon_s, rtg_scale,
-                         rtg_norm)
+                         fit_rtg_norm(data, idx, rtg_scale))
+
+
+def fit_rtg_norm(data: StepData, idx: np.ndarray, rtg_scale: float) -> float:
+    """The network's RTG divisor: the 95th percentile of the training steps' RTG in user units."""
+    return max(float(np.percentile(data.rtg_raw[idx] / rtg_scale, 95)), 1e-3)
 
 
 def window_inputs(data: StepData, latents: np.ndarray, norm: Normalization, ends: np.ndarray, k: int,

@@ -477,3 +477,33 @@ def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):
     scheduled.reset(obs.goal_ned_m)
     scheduled.plan(dataclasses.replace(obs, stamp_s=20.0))
     assert dt.rtg == lo  # the clock and the RTG restart with the flight
+
+
+def test_progress_reward_adds_its_n_step_sum_to_the_rtg(model):
+    from planner.reward import n_step_rtg, progress_m
+    from planner.train_data import load_steps
+
+    _, data, _ = model
+    plain, paid = load_steps(data, 2), load_steps(data, 2, progress_per_m=500.0)
+    assert plain.n_steps == paid.n_steps
+    want = []
+    for f in trajectory_files(data):
+        rec = decode(f)
+        if rec.meta["outcome"] == "goal":
+            want.append(n_step_rtg(500.0 * progress_m(rec.pos_ned_m, rec.meta["goal_ned_m"]), 2))
+    np.testing.assert_allclose(paid.rtg_raw - plain.rtg_raw, np.concatenate(want), atol=1e-2)
+    assert float(np.mean(paid.rtg_raw - plain.rtg_raw)) > 100.0  # flights that reach the goal make progress
+
+
+def test_fine_tune_on_another_reward_refits_the_rtg_units(model):
+    root, data, out = model
+    cfg = root / "train_progress.yaml"
+    cfg.write_text((root / "train.yaml").read_text() + "reward_progress_per_m: 500.0\n")
+    ft = root / "model_progress"
+    assert main(["train", "--data", str(data), "--out", str(ft), "--config", str(cfg), "--init-from", str(out),
+                 "--no-progress"]) == 0
+    card, src = load_card(ft), load_card(out)
+    assert card["reward_progress_per_m"] == 500.0 and "per metre" in card["rtg_units"]
+    assert card["rtg_norm"] > src["rtg_norm"] and card["rtg_range"][1] > src["rtg_range"][1]
+    assert card["rtg_default"] != src["rtg_default"]  # the source's knob is in other units
+    assert card["target_norm"] == src["target_norm"]

@@ -34,3 +34,21 @@ def test_n_step_rtg_by_hand():
 def test_n_step_rtg_rejects_bad_n():
     with pytest.raises(ValueError, match="n must be"):
         n_step_rtg(np.ones(3), 0)
+
+
+def test_progress_is_the_distance_to_the_goal_each_step_takes_off():
+    from planner.reward import progress_m
+
+    goal = np.array([10.0, 0.0, -1.5])
+    pos = np.array([[0.0, 0.0, -1.5], [3.0, 0.0, -1.5], [3.0, 0.0, -1.5], [2.0, 0.0, -1.5], [10.0, 6.0, -1.5]])
+    # distances 10, 7, 7, 8, 6: the last step flies no further recorded step
+    np.testing.assert_allclose(progress_m(pos, goal), [3.0, 0.0, -1.0, 2.0, 0.0])
+    with pytest.raises(ValueError, match=r"\(T, 3\)"):
+        progress_m(np.zeros((4, 2)), goal)
+
+
+def test_rtg_units_name_the_progress_term_only_when_it_is_there():
+    from planner.reward import rtg_units
+
+    assert rtg_units(0.0, 100.0) == "N-step return in occupied cells within delta, divided by 100"
+    assert "plus 500 per metre flown nearer the goal" in rtg_units(500.0, 100.0)
