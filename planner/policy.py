@@ -74,6 +74,7 @@ class DTPlanner:
         self._context_actions = bool(self.card.data.get("context_actions", True))
         self._warned_for: float | None = None
         self.last_reject: str | None = None
+        self.last_withheld: Trajectory | None = None
         """Why the last plan() returned None: 'non_finite', 'too_fast', 'vertical', 'unseen' or 'unsafe'."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
         self.reset(np.zeros(3))
@@ -138,7 +139,7 @@ class DTPlanner:
         target = self.norm.target_in(raw)
         rtg_in = float(self.norm.rtg_in(self.rtg))
         self._ctx.append((rtg_in, latent, target, np.zeros(9, np.float32), self._last_map, raw))
-        self.last_mode = 0
+        self.last_mode, self.last_withheld = 0, None
         traj, self.last_reject = self._ask(obs)
         if traj is None:
             self._ctx.pop()  # a bad output must not become context for the next step
@@ -157,6 +158,7 @@ class DTPlanner:
                 self._flown = retry
                 return retry
         self._flown = None if self.last_reject else traj
+        self.last_withheld = traj if self.last_reject else None  # what the DT asked for (``look_at_withheld``)
         return self._flown
 
     def _guided(self, obs: Observation) -> Observation:

@@ -37,6 +37,9 @@ class EpisodeConfig:
     """If the vehicle is this far from the reference, the next plan starts from the vehicle's own state."""
     yaw_lookahead_s: float = field(default=1.0, metadata={"min": 0.0})
     """The heading setpoint points at the trajectory this far ahead (the camera looks where the drone goes)."""
+    look_at_withheld: bool = True
+    """Where the fallback holds the heading and the planner's plan was withheld for ``unseen``, turn toward that
+    plan instead, so that the camera can observe what kept it from flying (docs/decisions.md D38)."""
     fallback: FallbackConfig = field(default_factory=FallbackConfig)
 
 
@@ -122,6 +125,10 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
         ts = state.stamp_s + np.arange(0, steps_per_plan, sp_every) * dt
         sp_p, sp_v, sp_a = traj.sample(ts, 0), traj.sample(ts, 1), traj.sample(ts, 2)
         yaw_sp = _heading(traj, state, ep_cfg.yaw_lookahead_s)
+        withheld = getattr(planner, "last_withheld", None)
+        if yaw_sp is None and new is None and withheld is not None and ep_cfg.look_at_withheld \
+                and getattr(planner, "last_reject", None) == "unseen":
+            yaw_sp = _heading(withheld, state, withheld.end_s - state.stamp_s)  # toward where it would end
         batch = np.empty((steps_per_plan, 7))
         for k in range(steps_per_plan):
             j = k // sp_every

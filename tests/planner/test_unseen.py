@@ -99,3 +99,37 @@ def test_a_slow_plan_closing_in_is_withheld_however_short(planner):
     assert planner.cfg.unseen_free_m < 0.05
     assert planner._check(creep, near) == "unseen"
     assert planner._check(straight(near, np.array([0.0, -0.06, 0.0])), near) is None  # creeping away is fine
+
+
+class _Withholding:
+    """A planner that never lets a plan fly: it asks for a flight along +y (east) and gives ``reason``."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+
+    def reset(self, goal) -> None:
+        pass
+
+    def plan(self, obs):
+        self.last_reject = self.reason
+        self.last_withheld = straight(obs, vel=np.array([0.0, 0.5, 0.0]))
+        return None
+
+
+@pytest.mark.parametrize("look, reason, turns", [(True, "unseen", True), (False, "unseen", False),
+                                                 (True, "unsafe", False)])
+def test_at_rest_the_heading_turns_toward_a_plan_withheld_for_unseen_space(look, reason, turns):
+    from planner.rollout import EpisodeConfig, fly
+    from sim import scenes
+    from sim.dynamics import DynamicsConfig
+    from sim.oracle import OracleSensing
+
+    world = scenes.scene([], (10.0, 10.0, -1.5), (16.0, 10.0, -1.5))  # the flight starts facing north (+x)
+    cfg = EpisodeConfig(time_limit_s=6.0, look_at_withheld=look)
+    log = fly(world, _Withholding(reason), OracleSensing(world, OBS_CFG), OBS_CFG, cfg, DynamicsConfig())
+    assert abs(log.yaw[0]) < 1e-6
+    assert np.linalg.norm(np.array(log.pos[-1]) - START) < 0.05  # it never moved: the fallback held it
+    if turns:
+        assert abs(log.yaw[-1] - np.pi / 2) < 0.05  # faces the withheld plan, east
+    else:
+        assert abs(log.yaw[-1]) < 1e-3
