@@ -74,8 +74,9 @@ class DTPlanner:
         self._context_actions = bool(self.card.data.get("context_actions", True))
         self._warned_for: float | None = None
         self.last_reject: str | None = None
-        self.last_withheld: Trajectory | None = None
         """Why the last plan() returned None: 'non_finite', 'too_fast', 'vertical', 'unseen' or 'unsafe'."""
+        self.last_withheld: Trajectory | None = None
+        """The DT's own plan when the last plan() withheld it (the rollout turns toward it, ``look_at_withheld``)."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
         self.reset(np.zeros(3))
 
@@ -158,7 +159,7 @@ class DTPlanner:
                 self._flown = retry
                 return retry
         self._flown = None if self.last_reject else traj
-        self.last_withheld = traj if self.last_reject else None  # what the DT asked for (``look_at_withheld``)
+        self.last_withheld = traj if self.last_reject else None
         return self._flown
 
     def _guided(self, obs: Observation) -> Observation:
