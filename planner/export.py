@@ -94,7 +94,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
     rtg_range = [round(float(rtg_user.min()), 4), round(float(rtg_user.max()), 4)]
     rtg_default = round(float(np.median(rtg_user)), 4)
     source = training.get("init_from")
-    if source and source["rtg_range"]:  # fine-tuned on the same reward: it has seen its source's data too, and
+    if source and source["same_reward"]:  # fine-tuned on the same reward: it has seen its source's data too, and
         # its RTG knob keeps the source's default
         rtg_range = [min(rtg_range[0], source["rtg_range"][0]), max(rtg_range[1], source["rtg_range"][1])]
         rtg_default = source["rtg_default"]

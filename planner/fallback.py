@@ -79,3 +79,23 @@ def _still_clear(current: Trajectory, stamp_s: float, cfg: FallbackConfig, clear
     _, pts = then_stop(current, stamp_s, max(current.end_s - stamp_s - cfg.keep_min_s, 0.0), cfg, 12, 6)
     d = clearance(pts)
     return bool(d.min() >= min(cfg.keep_clearance_m, d[0]) - 1e-6)
+
+
+def heading(flown: Trajectory, pos_ned_m: np.ndarray, stamp_s: float, lookahead_s: float,
+            withheld: Trajectory | None = None) -> float | None:
+    """The heading setpoint: toward the flown plan's point ``lookahead_s`` ahead, the camera looking where the
+    drone goes; None (hold) where that point is under 0.2 m away. There, a ``withheld`` plan (one the planner was
+    refused for space the camera has not observed) is looked at instead, toward where it would end, so that the
+    camera can observe what kept it from flying (docs/decisions.md D38). Shared by the simulated rollout and the
+    onboard setpoint stage."""
+    yaw = _toward(flown, pos_ned_m, stamp_s + lookahead_s)
+    if yaw is None and withheld is not None:
+        yaw = _toward(withheld, pos_ned_m, withheld.end_s)
+    return yaw
+
+
+def _toward(traj: Trajectory, pos_ned_m: np.ndarray, t_s: float) -> float | None:
+    ahead = traj.sample(t_s)[0] - np.asarray(pos_ned_m, dtype=float)
+    if np.hypot(ahead[0], ahead[1]) < 0.2:
+        return None
+    return float(np.arctan2(ahead[1], ahead[0]))

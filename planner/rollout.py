@@ -14,7 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from planner.fallback import FallbackConfig, fallback
+from planner.fallback import FallbackConfig, fallback, heading
 from planner.localgrid import LocalGrid
 from planner.observation import Observation, ObservationConfig, build_observation
 from planner.protocol import Planner
@@ -124,11 +124,9 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
         # Setpoints for this plan period, sampled at the setpoint rate (held between samples, as PX4 does).
         ts = state.stamp_s + np.arange(0, steps_per_plan, sp_every) * dt
         sp_p, sp_v, sp_a = traj.sample(ts, 0), traj.sample(ts, 1), traj.sample(ts, 2)
-        yaw_sp = _heading(traj, state, ep_cfg.yaw_lookahead_s)
-        withheld = getattr(planner, "last_withheld", None)
-        if yaw_sp is None and new is None and withheld is not None and ep_cfg.look_at_withheld \
-                and getattr(planner, "last_reject", None) == "unseen":
-            yaw_sp = _heading(withheld, state, withheld.end_s - state.stamp_s)  # toward where it would end
+        look = new is None and ep_cfg.look_at_withheld and getattr(planner, "last_reject", None) == "unseen"
+        yaw_sp = heading(traj, state.pos_ned_m, state.stamp_s, ep_cfg.yaw_lookahead_s,
+                         getattr(planner, "last_withheld", None) if look else None)
         batch = np.empty((steps_per_plan, 7))
         for k in range(steps_per_plan):
             j = k // sp_every
@@ -152,14 +150,6 @@ def _map_clearance(obs: Observation) -> Callable[[np.ndarray], np.ndarray]:
     """The observation's clearance at points (n, 3), for the fallback's check of the plan it would keep."""
     grid = LocalGrid.from_observation(obs)
     return lambda pts: grid.distance(pts[:, :2])
-
-
-def _heading(traj: Trajectory, state: VehicleState, lookahead_s: float) -> float | None:
-    """Heading toward the trajectory's point ``lookahead_s`` ahead; None (hold) if that is under 0.2 m away."""
-    ahead = traj.sample(state.stamp_s + lookahead_s)[0] - state.pos_ned_m
-    if np.hypot(ahead[0], ahead[1]) < 0.2:
-        return None
-    return float(np.arctan2(ahead[1], ahead[0]))
 
 
 def _record(log: EpisodeLog, dyn: Multicopter) -> None:

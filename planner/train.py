@@ -371,11 +371,11 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True,
         enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, mats, res_m)
     t1 = time.perf_counter()
     latents = encode_all(enc, data, mats, progress=progress)
+    same_reward = source is not None and source.get("reward_progress_per_m", 0.0) == cfg.reward_progress_per_m
     if source is None:
         norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
-    elif source.get("train_config", {}).get("reward_progress_per_m", 0.0) != cfg.reward_progress_per_m:
+    elif not same_reward:  # another reward: its RTG is in other units
         norm = dataclasses.replace(norm, rtg_norm=fit_rtg_norm(data, tr[data.labelled(tr)], cfg.rtg_scale))
-        source = {**source, "rtg_range": None, "rtg_default": None}  # another reward: its RTG units do not carry
     model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init)
     t2 = time.perf_counter()
     if ae_hist:
@@ -392,7 +392,7 @@ def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True,
     if source is not None:
         summary["init_from"] = {"model": str(init_from), "data_digest": source["data_digest"],
                                 "onnx_sha256": source["onnx_sha256"], "rtg_range": source["rtg_range"],
-                                "rtg_default": source["rtg_default"]}
+                                "rtg_default": source["rtg_default"], "same_reward": same_reward}
     card = export_model(enc, model, norm, data, tr, latents[0], cfg, out, summary)
     summary["train_wall_s"] = round(time.perf_counter() - t0, 1)
     (out / "train_log.json").write_text(json.dumps({"summary": summary, "ae": ae_hist, "dt": dt_hist}, indent=1))
