@@ -29,6 +29,22 @@ def test_expert_settings_block_a_resume(tmp_path):
         prepare(tmp_path, _of(retuned_ego))
 
 
+
+def _sim_of(sim: SimConfig) -> dict:
+    return _settings(["grid"], 0, "oracle", CollectConfig(), sim, PlannersConfig())
+
+
+def test_episode_settings_only_the_dt_reads_do_not_block_a_resume(tmp_path):
+    base = SimConfig()
+    prepare(tmp_path, _sim_of(base))
+    turned = dataclasses.replace(base, episode=dataclasses.replace(
+        base.episode, look_at_withheld=not base.episode.look_at_withheld))
+    prepare(tmp_path, _sim_of(turned))  # experts never withhold a plan: resumes
+    longer = dataclasses.replace(base, episode=dataclasses.replace(
+        base.episode, time_limit_s=base.episode.time_limit_s + 1))
+    with pytest.raises(CollectError, match="sim differ"):
+        prepare(tmp_path, _sim_of(longer))
+
 def test_a_style_can_tie_the_experts_speed_to_their_margin():
     from flightstack.planners import make_planner
     from planner.collect import TrajectoryJob, draw_style, styled
