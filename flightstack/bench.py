@@ -52,9 +52,10 @@ def bench_planners(steps: int = 60, seed: int = 1000) -> dict[str, Any]:
 
 
 def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any]:
-    """``dt_step_ms``: one DT plan step (encoder + DT + quintic + plan check) in onnxruntime on one thread,
-    median over the observations of a real flight; ``dt_forward_ms``: its encoder + DT forward alone;
-    ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread);
+    """``dt_step_ms``: the networks of one DT plan step (encoder + DT forward) in onnxruntime on one thread,
+    median over the observations of a real flight (the learned-planner issue's figure, D39);
+    ``dt_step_torch_ms``: the same encoder + DT forward in torch (one thread); ``plan_step_ms``: the whole plan
+    step (the networks, the quintic, the guide's path and the plan check);
     ``withheld_step_ms``: a whole plan step whose plan is withheld after a full context of accepted ones: the
     plan, the restart from the newest step (D25), the 7 symmetric copies (D23) and the repair rounds (D30), all
     checked and withheld."""
@@ -101,11 +102,10 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
         assert planner.plan(observations[i]) is None
         withheld_ms.append((time.perf_counter() - t0) * 1e3)
     planner.cfg = normal
-    out = {"model": str(model_dir), "steps": len(ms), "dt_step_ms": round(float(np.median(ms)), 3),
-           "dt_step_p95_ms": round(float(np.percentile(ms, 95)), 3),
-           "encoder_ms": round(float(np.median(enc_ms)), 3),
-           # the networks alone (encoder + DT forward), without the quintic and the plan check
-           "dt_forward_ms": round(float(np.median(fwd_ms)), 3),
+    out = {"model": str(model_dir), "steps": len(ms),
+           # the networks alone (encoder + DT forward), without the quintic, the guide and the plan check
+           "dt_step_ms": round(float(np.median(fwd_ms)), 3), "encoder_ms": round(float(np.median(enc_ms)), 3),
+           "plan_step_ms": round(float(np.median(ms)), 3), "plan_step_p95_ms": round(float(np.percentile(ms, 95)), 3),
            "withheld_step_ms": round(float(np.median(withheld_ms)), 3)}
     out.update(_torch_step(model_dir, planner, observations[:n]))
     return out

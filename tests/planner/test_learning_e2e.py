@@ -158,7 +158,8 @@ def test_bench_planner_reports_onnxruntime_and_torch_step_times(model, capsys):
     assert main(["bench", "planner", "--model", str(out), "--steps", "10"]) == 0
     figures = json.loads(capsys.readouterr().out)
     assert figures["dt_step_ms"] > 0 and figures["dt_step_torch_ms"] > 0
-    assert 0 < figures["encoder_ms"] < figures["dt_forward_ms"]  # the networks: the encoder, then the DT
+    assert 0 < figures["encoder_ms"] < figures["dt_step_ms"]  # the networks: the encoder, then the DT
+    assert figures["plan_step_ms"] > figures["encoder_ms"]  # the whole step runs the encoder and more
     assert figures["withheld_step_ms"] > 0
     assert figures["steps"] == 10
 

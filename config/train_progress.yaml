@@ -1,0 +1,48 @@
+# `flightstack train` on the reward that also pays for progress to the goal (D38), from scratch, on data whose
+# experts fly close and fast or wide and slow (config/collect_speed.yaml, D37). Otherwise config/train.yaml.
+# Made by: flightstack collect --suite grid,random --trajectories 2000 --seed 500000 --workers 2 \
+#            --config config/collect_speed.yaml --out data/speed2000
+#   then: flightstack train --data data/speed2000 --out models/dt-progress --config config/train_progress.yaml
+seed: 0
+n_step: 2                   # N-step RTG (the paper's N = 2); null = whole-episode return-to-go
+val_fraction: 0.15          # fraction of worlds held out for validation
+outcomes: [goal]            # train on the flights that reached the goal; with collision listed, also on collided
+collision_cut_s: 4.0        #   ones up to this long before the collision (docs/decisions.md D24)
+action_label: executed      # fitted to the executed reference; "plan": to the expert's own plan (docs/decisions.md D21)
+reward_timing: next         # r_t counts the window a_t leads to (the MDP r(s_t, a_t)); "current": its own window
+context_actions: false      # action tokens carry zeros: with past actions shown the DT copied them (docs/decisions.md D15)
+reward_progress_per_m: 1000.0  # reward cells per metre a step brings the drone nearer the goal (D38)
+rtg_scale: 100.0            # reward cells per RTG unit
+action_length_m: 1.6        # coefficient normalization length (0.8 m/s x 2 s)
+threads: 2
+flush_denormal: false       # true: ~3x faster autoencoder steps late in training (D27); the shipped model ran without
+checkpoint_every: 1000
+ae:
+  channels: [8, 16, 32]
+  latent_dim: 128
+  patch: [2, 4, 4]
+ae_train:
+  steps: 4000
+  batch: 64
+  lr: 0.001
+  pos_weight: 4.0
+  near_gain: 4.0            # cell weight 1 + 4 exp(-r^2 / 2 (2 m)^2): the near field first (docs/decisions.md D20)
+  near_radius_m: 2.0
+  val_every: 250
+dt:
+  embed_dim: 128
+  n_layer: 3
+  n_head: 4
+  context_len: 10
+  dropout: 0.1
+  action_modes: 1           # >1: that many tanh actions + mode logits, winner-take-all (docs/decisions.md D32)
+dt_train:
+  steps: 20000
+  batch: 64
+  lr: 0.0001
+  weight_decay: 0.0001
+  warmup_steps: 1000
+  grad_clip: 0.25
+  val_every: 500
+  wta_eps: 0.05             # with action_modes > 1: every mode's share of each label's loss
+  mode_weight: 0.01         #   and the weight of the mode classifier's cross-entropy
