@@ -40,6 +40,8 @@ episode:
   vehicle_radius_m: 0.25      # collision: vehicle centre closer than this to an obstacle surface
   stray_limit_m: 1.0
   look_at_withheld: true      # at rest, turn toward a plan withheld for unseen space (D38)
+  fallback:
+    stop_along_plan: true     # a stop follows the last plan's way round, where the map finds that clearer (D40)
 
 observation:
   shape: [100, 100, 10]       # the paper's 100 x 100 x 10 local window

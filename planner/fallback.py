@@ -3,7 +3,9 @@
 A plan was checked when it was made, so flying on along it for a while is what EGO-Planner does after a failed
 replan. But a plan that runs out while the vehicle still moves would leave the setpoint jumping to its end point
 and the vehicle overshooting it, so close to its end the fallback switches to a smooth stop: a quintic from the
-reference state to rest along the current direction of travel, decelerating at ``decel_m_s2`` on average.
+reference state to rest, decelerating at ``decel_m_s2`` on average, along the current direction of travel or
+toward where the plan itself goes, whichever the newest map finds clearer (D40: a straight stop from a plan
+curving round a pillar cut the corner into it at 1.1 m/s).
 
 The last plan was checked against the map it was made on. Given the newest map's clearance, the fallback keeps
 it only while it still keeps clear there (``keep_clearance_m``, or no closer than it is now where it is already
@@ -31,20 +33,35 @@ class FallbackConfig:
     """The last plan is kept only if what is left of it, and the stop after it, keep this far from obstacles on
     the newest map (or, if it is nearer already, get no nearer); else the vehicle brakes (docs/decisions.md
     D29). 0: keep regardless, as EGO-Planner does."""
+    stop_along_plan: bool = True
+    """A stop (when the last plan is not kept) ends where that plan would be half the stop's duration later,
+    following its way round an obstacle, where that keeps further from obstacles on the newest map than the stop
+    straight along the velocity; false: always straight (docs/decisions.md D40)."""
 
 
 Clearance = Callable[[np.ndarray], np.ndarray]
 """Distance (m) to the nearest known obstacle at points (n, 3): the newest map's, e.g. ``LocalGrid.distance``."""
 
 
-def brake(stamp_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, cfg: FallbackConfig) -> Trajectory:
-    """Come to rest from (pos, vel, acc): duration 2|v|/decel (at least min_stop_s), stopping |v|·T/2 ahead."""
+def brake(stamp_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, cfg: FallbackConfig,
+          along: Trajectory | None = None, clearance: Clearance | None = None) -> Trajectory:
+    """Come to rest from (pos, vel, acc) in 2|v|/decel (at least min_stop_s): stopping |v|·T/2 straight ahead, or,
+    given the plan being flown (``along``), at the point that plan reaches T/2 later: where the plan flown on at
+    a speed falling linearly to zero would stop, its way round an obstacle kept. Given the newest map's
+    ``clearance``, the stop that keeps further from obstacles is taken (the plan's on a tie)."""
     speed = float(np.linalg.norm(vel))
     t = max(2.0 * speed / cfg.decel_m_s2, cfg.min_stop_s)
     head = quintic.head_from_state(pos, vel, acc)
-    end = np.asarray(pos, float) + np.asarray(vel, float) * t / 2.0
-    tail = quintic.solve_boundary(head, end, np.zeros(3), np.zeros(3), t)
-    return Trajectory.single(stamp_s, quintic.from_head_tail(head, tail), t, "brake")
+    ends = [np.asarray(pos, float) + np.asarray(vel, float) * t / 2.0]
+    if along is not None and along.end_s >= stamp_s + t / 2.0:
+        ends.insert(0, along.sample(np.array([stamp_s + t / 2.0]))[0])
+    stops = [Trajectory.single(stamp_s, quintic.from_head_tail(
+        head, quintic.solve_boundary(head, end, np.zeros(3), np.zeros(3), t)), t, "brake") for end in ends]
+    if clearance is None or len(stops) == 1:
+        return stops[0]
+    ts = stamp_s + np.linspace(0.0, t, 12)
+    margins = [float(clearance(stop.sample(ts)).min()) for stop in stops]
+    return stops[int(np.argmax(margins))]  # argmax takes the first (the plan's) on a tie
 
 
 def then_stop(plan: Trajectory, stamp_s: float, span_s: float, cfg: FallbackConfig, samples: int,
@@ -69,7 +86,7 @@ def fallback(current: Trajectory, stamp_s: float, cfg: FallbackConfig, clearance
                                                                                         clearance)):
         return current
     p, v, a = current.state(stamp_s)
-    return brake(stamp_s, p, v, a, cfg)
+    return brake(stamp_s, p, v, a, cfg, current if cfg.stop_along_plan else None, clearance)
 
 
 def _still_clear(current: Trajectory, stamp_s: float, cfg: FallbackConfig, clearance: Clearance) -> bool:

@@ -64,3 +64,38 @@ def test_plan_then_stop_ends_at_rest_after_the_span():
     v_end = plan.state(1.5)[1]
     stop_len = np.linalg.norm(v_end) ** 2 / FallbackConfig().decel_m_s2  # |v| T / 2 with T = 2 |v| / decel
     np.testing.assert_allclose(pts[-1], plan.state(1.5)[0] + v_end / np.linalg.norm(v_end) * stop_len, atol=1e-9)
+
+
+def curving(speed: float = 1.1) -> Trajectory:
+    """A 3 s plan from START at ``speed`` along +x, turning left to end 2 m ahead and 2 m to the left."""
+    head = quintic.head_from_state(START, np.array([speed, 0.0, 0.0]), np.zeros(3))
+    tail = quintic.solve_boundary(head, START + np.array([2.0, 2.0, 0.0]), np.array([0.0, speed, 0.0]),
+                                  np.zeros(3), 3.0)
+    return Trajectory.single(0.0, quintic.from_head_tail(head, tail), 3.0, "test")
+
+
+def _margin(traj: Trajectory, clearance) -> float:
+    return float(clearance(traj.sample(np.linspace(traj.stamp_s, traj.end_s, 50))).min())
+
+
+def test_a_stop_follows_the_plan_round_an_obstacle_that_a_straight_stop_would_hit():
+    plan = curving()
+    cfg = FallbackConfig()
+    straight_stop = fallback(plan, 0.0, FallbackConfig(keep_min_s=10.0, stop_along_plan=False))
+    end_straight = straight_stop.sample(straight_stop.end_s)[0]
+    # A pillar just right of where the straight stop ends: the plan turns left, away from it.
+    right_of_it = pillar(end_straight[:2] + np.array([0.1, -0.35]))
+    assert _margin(straight_stop, right_of_it) < 0.1
+    stop = fallback(plan, 0.0, FallbackConfig(keep_min_s=10.0), right_of_it)  # too little plan left: a stop
+    assert stop.planner == "brake" and _margin(stop, right_of_it) > _margin(straight_stop, right_of_it) + 0.05
+    np.testing.assert_allclose(stop.state(0.0)[0], plan.state(0.0)[0], atol=1e-9)  # from the reference state
+    np.testing.assert_allclose(stop.state(0.0)[1], plan.state(0.0)[1], atol=1e-9)
+    np.testing.assert_allclose(stop.state(stop.end_s)[1], 0.0, atol=1e-9)  # to rest
+    assert stop.duration_s == straight_stop.duration_s  # the same deceleration
+    np.testing.assert_allclose(stop.sample(stop.end_s)[0], plan.sample(stop.duration_s / 2.0)[0], atol=1e-9)
+    # Without a map the plan's stop is taken; where the pillar stands on the plan's side, the straight one is.
+    assert np.allclose(fallback(plan, 0.0, FallbackConfig(keep_min_s=10.0)).sample(stop.end_s), stop.sample(stop.end_s))
+    on_the_plan = pillar(stop.sample(stop.end_s)[0][:2] + np.array([0.0, 0.3]))
+    chosen = fallback(plan, 0.0, FallbackConfig(keep_min_s=10.0), on_the_plan)
+    np.testing.assert_allclose(chosen.sample(chosen.end_s), straight_stop.sample(straight_stop.end_s), atol=1e-9)
+    assert cfg.stop_along_plan  # on by default
