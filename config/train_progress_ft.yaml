@@ -1,7 +1,7 @@
-# `flightstack train --init-from models/dt-default`: the shipped model's DT fine-tuned on a reward that also pays
+# `flightstack train --init-from models/dt-paper`: the paper-reward model's DT (models/dt-paper) fine-tuned on a reward that also pays
 # for progress to the goal (D38), on data whose experts fly close and fast or wide and slow (D37). Not shipped.
-# Made by: flightstack collect --suite grid,random --trajectories 800 --seed 500000 --config config/collect_speed.yaml --out data/speed800
-#   then: flightstack train --data data/speed800 --out models/dt-progress-ft --init-from models/dt-default --config config/train_progress_ft.yaml
+# Made by: flightstack collect --suite grid,random --trajectories 800 --seed 500000 --config config/collect.yaml --out data/speed800
+#   then: flightstack train --data data/speed800 --out models/dt-progress-ft --init-from models/dt-paper --config config/train_progress_ft.yaml
 seed: 0
 n_step: 2                   # N-step RTG (the paper's N = 2); null = whole-episode return-to-go
 val_fraction: 0.15          # fraction of worlds held out for validation

@@ -71,9 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     rs = sub.add_parser("results", help="held-out evaluation of the DT beside the experts -> docs/results.md")
     rs.add_argument("--model", default=None, help="model directory (default models/dt-default)")
-    rs.add_argument("--rtg", default="0.5,2,4,6,8,10", help="comma-separated RTG values (>= 5 for the trend)")
+    rs.add_argument("--rtg", default="9.5,10.9,12.3,13.7,15.1,16.5",
+                    help="comma-separated RTG values (>= 5 for the trend; default: the shipped model's range, D40)")
     rs.add_argument("--episodes", type=int, default=10, help="held-out worlds per suite")
-    rs.add_argument("--switch", default="15:0.5:10", metavar="T:R0:R1", help="the mid-flight RTG switch run")
+    rs.add_argument("--switch", default="15:9.5:16.5", metavar="T:R0:R1", help="the mid-flight RTG switch run")
     rs.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     rs.add_argument("--runs", default="runs/results", help="where the evaluation runs go")
     rs.add_argument("--out", default="docs/results.md")

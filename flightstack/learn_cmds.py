@@ -27,6 +27,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     co.add_argument("--ray", default=None, metavar="ADDRESS",
                     help="spread work over a Ray cluster ('local' starts one)")
     co.add_argument("--config", default=None, help="collect YAML (default config/collect.yaml)")
+    co.add_argument("--sim-config", default=None, help="sim YAML (default config/sim.yaml)")
     co.add_argument("--no-progress", action="store_true")
 
     tr = sub.add_parser("train", help="train the autoencoder and the DT, export ONNX and the model card")
@@ -71,7 +72,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         manifest = collect(args.trajectories, suites, Path(args.out), args.seed, args.sensing, args.workers, cfg,
-                           load_sim_config(), load_planners_config(), ray_address=args.ray,
+                           load_sim_config(args.sim_config), load_planners_config(), ray_address=args.ray,
                            progress=not args.no_progress)
     except CollectError as exc:
         raise LearnUsageError(str(exc)) from None

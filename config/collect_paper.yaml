@@ -1,4 +1,4 @@
-# `flightstack collect --config config/collect_speed.yaml`: config/collect.yaml with the speed tied to the margin (D37, D38).
+# `flightstack collect`: which experts fly, how often the world changes, how actions are fitted.
 per_world: 10               # trajectories per world before a new world (the paper: 100; see docs/decisions.md D17)
 experts: [medial, ego, vigo]  # round robin; Safe EGO flies like EGO (docs/decisions.md D11), so it adds no diversity
 horizon_s: 2.0              # the action quintic's horizon (the seed authors' 2.0 s)
@@ -10,7 +10,7 @@ styles: true                # each trajectory draws its expert's safety margin w
 medial_inflation_m: [0.5, 1.2]   # the medial planner's safe-region inflation (default 0.8); above ~1.3 m it stalls in dense worlds
 ego_clearance_m: [0.3, 1.0]      # EGO's sf (default 0.5)
 vigo_d_thresh_m: [0.35, 1.0]     # ViGO's d_thresh (default 0.5)
-style_speed_m_s: [0.6, 1.1]      # D38: wide margins fly 0.6 m/s, close ones 1.1 m/s
+style_speed_m_s: [0.8, 0.8]      # the expert's speed at the widest and at the closest margin (D37); equal: the planners' own
 perturb_fraction: 0.5       # half of the trajectories get injected detours: straight at the target for 1-3 steps,
 perturb_start_p: 0.25       #   started where that would pass within perturb_near_m of an obstacle, flown only
 perturb_near_m: 1.0         #   while it keeps perturb_clearance_m; the expert's recoveries are the data (D22)

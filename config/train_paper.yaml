@@ -1,8 +1,6 @@
-# `flightstack train` on the reward that also pays for progress to the goal (D38), from scratch, on data whose
-# experts fly close and fast or wide and slow (config/collect_speed.yaml, D37). Otherwise config/train.yaml.
-# Made by: flightstack collect --suite grid,random --trajectories 2000 --seed 500000 --workers 2 \
-#            --config config/collect_speed.yaml --out data/speed2000
-#   then: flightstack train --data data/speed2000 --out models/dt-progress --config config/train_progress.yaml
+# `flightstack train`: phase 1 autoencoder, phase 2 Decision Transformer (sizes after the seed authors' code,
+# widths sized for a 2-core CPU budget of 60 minutes; see docs/decisions.md). The paper's reward alone: this made
+# models/dt-paper (shipped until D40) from data of config/collect_paper.yaml.
 seed: 0
 n_step: 2                   # N-step RTG (the paper's N = 2); null = whole-episode return-to-go
 val_fraction: 0.15          # fraction of worlds held out for validation
@@ -11,7 +9,6 @@ collision_cut_s: 4.0        #   ones up to this long before the collision (docs/
 action_label: executed      # fitted to the executed reference; "plan": to the expert's own plan (docs/decisions.md D21)
 reward_timing: next         # r_t counts the window a_t leads to (the MDP r(s_t, a_t)); "current": its own window
 context_actions: false      # action tokens carry zeros: with past actions shown the DT copied them (docs/decisions.md D15)
-reward_progress_per_m: 1000.0  # reward cells per metre a step brings the drone nearer the goal (D38)
 rtg_scale: 100.0            # reward cells per RTG unit
 action_length_m: 1.6        # coefficient normalization length (0.8 m/s x 2 s)
 threads: 2
