@@ -87,16 +87,13 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
                                    "wall_s": log.wall_s}
 
 
-# EpisodeConfig fields that act only through a DT planner (experts never set ``last_withheld``).
-DT_ONLY_EPISODE = ("look_at_withheld",)
-
-
 def _settings(suites: list[str], seed: int, sensing: str, cfg: CollectConfig, sim: SimConfig,
               pcfg: PlannersConfig) -> dict[str, Any]:
     # Only the experts fly here: the DT runtime section, and episode settings only the DT's runtime reads,
     # do not change what is recorded (so a collection made before such a setting existed still resumes).
+    dt_only = {f.name for f in dataclasses.fields(sim.episode) if f.metadata.get("dt_only")}
     sim_d = to_dict(sim)
-    sim_d["episode"] = {k: v for k, v in sim_d["episode"].items() if k not in DT_ONLY_EPISODE}
+    sim_d["episode"] = {k: v for k, v in sim_d["episode"].items() if k not in dt_only}
     return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": sim_d,
             "planners": {k: v for k, v in to_dict(pcfg).items() if k != "dt"}}
 

@@ -37,9 +37,10 @@ class EpisodeConfig:
     """If the vehicle is this far from the reference, the next plan starts from the vehicle's own state."""
     yaw_lookahead_s: float = field(default=1.0, metadata={"min": 0.0})
     """The heading setpoint points at the trajectory this far ahead (the camera looks where the drone goes)."""
-    look_at_withheld: bool = True
+    look_at_withheld: bool = field(default=True, metadata={"dt_only": True})
     """Where the fallback holds the heading and the planner's plan was withheld for ``unseen``, turn toward that
-    plan instead, so that the camera can observe what kept it from flying (docs/decisions.md D38)."""
+    plan instead, so that the camera can observe what kept it from flying (docs/decisions.md D38). ``dt_only``:
+    acts only through a DT planner's ``last_withheld`` (no expert has one), so collections ignore it (D39)."""
     fallback: FallbackConfig = field(default_factory=FallbackConfig)
 
 

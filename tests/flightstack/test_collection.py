@@ -10,8 +10,8 @@ from flightstack.settings import SimConfig
 from planner.collect import CollectConfig
 
 
-def _of(pcfg: PlannersConfig) -> dict:
-    return _settings(["grid"], 0, "oracle", CollectConfig(), SimConfig(), pcfg)
+def _of(pcfg: PlannersConfig | None = None, sim: SimConfig | None = None) -> dict:
+    return _settings(["grid"], 0, "oracle", CollectConfig(), sim or SimConfig(), pcfg or PlannersConfig())
 
 
 def test_dt_runtime_settings_do_not_block_a_resume(tmp_path):
@@ -29,21 +29,17 @@ def test_expert_settings_block_a_resume(tmp_path):
         prepare(tmp_path, _of(retuned_ego))
 
 
-
-def _sim_of(sim: SimConfig) -> dict:
-    return _settings(["grid"], 0, "oracle", CollectConfig(), sim, PlannersConfig())
-
-
 def test_episode_settings_only_the_dt_reads_do_not_block_a_resume(tmp_path):
     base = SimConfig()
-    prepare(tmp_path, _sim_of(base))
+    prepare(tmp_path, _of(sim=base))
     turned = dataclasses.replace(base, episode=dataclasses.replace(
         base.episode, look_at_withheld=not base.episode.look_at_withheld))
-    prepare(tmp_path, _sim_of(turned))  # experts never withhold a plan: resumes
+    prepare(tmp_path, _of(sim=turned))  # experts never withhold a plan: resumes
     longer = dataclasses.replace(base, episode=dataclasses.replace(
         base.episode, time_limit_s=base.episode.time_limit_s + 1))
     with pytest.raises(CollectError, match="sim differ"):
-        prepare(tmp_path, _sim_of(longer))
+        prepare(tmp_path, _of(sim=longer))
+
 
 def test_a_style_can_tie_the_experts_speed_to_their_margin():
     from flightstack.planners import make_planner
