@@ -55,9 +55,11 @@ def brake(stamp_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, cfg
     ends = [np.asarray(pos, float) + np.asarray(vel, float) * t / 2.0]
     if along is not None and along.end_s >= stamp_s + t / 2.0:
         ends.insert(0, along.sample(np.array([stamp_s + t / 2.0]))[0])
+    if clearance is None:
+        ends = ends[:1]  # nothing to compare them on: the plan's stop where there is one
     stops = [Trajectory.single(stamp_s, quintic.from_head_tail(
         head, quintic.solve_boundary(head, end, np.zeros(3), np.zeros(3), t)), t, "brake") for end in ends]
-    if clearance is None or len(stops) == 1:
+    if len(stops) == 1:
         return stops[0]
     ts = stamp_s + np.linspace(0.0, t, 12)
     margins = [float(clearance(stop.sample(ts)).min()) for stop in stops]
