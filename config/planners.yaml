@@ -52,5 +52,7 @@ dt:                         # the DT planner's runtime (the model itself is desc
                             #   show the DT a target turned round it (D35, default since D36); 0 = off
   unseen_clearance_m: 0.3   # a plan is not returned if it comes this close to space the camera never observed
   unseen_free_m: 0          #   (or closer than it starts), past this from its start (D35, default since D36); 0 = off
+  slow_retry: false         # a plan withheld for unobserved space (or too fast) flies along its own path slowing
+                            #   down when that passes (D41; dev: halved the no-plan steps, not the time)
   check_struck: true        # the check, repairs and guide count occupied every cell that has held a camera
                             #   return, though rays cleared it since (D36); the DT still sees its usual map

@@ -91,6 +91,9 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row["no_plan_frac"] = round(row["no_plan_steps"] / max(row["n_plans"], 1), 4)
     row["repaired_steps"] = sum(1 for e in log.events if e["kind"] == "repaired")
     row["repaired_frac"] = round(row["repaired_steps"] / max(row["n_plans"], 1), 4)
+    # Steps that flew the DT's withheld plan slowed down along its own path (slow_retry, D41).
+    row["slowed_steps"] = sum(1 for e in log.events if e["kind"] == "slowed")
+    row["slowed_frac"] = round(row["slowed_steps"] / max(row["n_plans"], 1), 4)
     # Steps whose local target was turned round a blocked straight way (guide_clearance_m, D35).
     row["guided_steps"] = sum(1 for e in log.events if e["kind"] == "guided")
     row["guided_frac"] = round(row["guided_steps"] / max(row["n_plans"], 1), 4)
@@ -231,6 +234,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
                              "no_plan_frac_all": round(float(np.mean([r["no_plan_frac"] for r in rs])), 4),
                              "repaired_frac_all": round(float(np.mean([r["repaired_frac"] for r in rs])), 4),
+                             "slowed_frac_all": round(float(np.mean([r["slowed_frac"] for r in rs])), 4),
                              "other_mode_frac_all": round(float(np.mean([r["other_mode_frac"] for r in rs])), 4),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4)}
         for key in SUMMARY_KEYS:

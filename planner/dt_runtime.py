@@ -69,6 +69,12 @@ class DTRuntimeConfig:
     pushed out of the clearance floor, up to this many rounds, and flown if it then passes the whole check; 0 =
     off. Without it, a vehicle stopped beside a pillar that the DT kept pressing towards stayed there until the
     time limit (docs/decisions.md D30)."""
+    slow_retry: bool = False
+    """When the plan is withheld as ``unseen`` or ``too_fast`` and the retries and the repair found nothing, the
+    DT's (restarted) plan is flown along its own path slowing down (to half its end speed, else to rest at the
+    end of the horizon; ``planner.retime``) if that passes the whole check. It covers less of its way in the
+    time checked, so where the camera has not yet seen round a corner the vehicle slows into it instead of
+    braking (docs/decisions.md D41). False = off."""
     repair_margin_m: float = field(default=0.05, metadata={"min": 0.0, "max": 0.5})
     """How far past ``min_clearance_m`` a repair pushes the plan's samples."""
     mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from planner import quintic
+from planner.amend import SLOW_END_FRACTIONS, pushed_out, slowed
 from planner.card import ModelCard, load_card
 from planner.dt_runtime import DTRuntimeConfig
 from planner.fallback import FallbackConfig, then_stop
@@ -113,6 +114,8 @@ class DTPlanner:
         """Whether the last step restarted the context (``restart_withheld``)."""
         self.last_repaired = False
         """Whether the last plan was the DT's pushed out of the clearance floor (``repair_iters``)."""
+        self.last_slowed = False
+        """Whether the last plan was the DT's withheld one flown slowing down (``slow_retry``)."""
         self.last_guided = False
         """Whether the last step's local target was turned round a blocked straight way (``guide_clearance_m``)."""
         self.last_mode = 0
@@ -145,7 +148,7 @@ class DTPlanner:
         if traj is None:
             self._ctx.pop()  # a bad output must not become context for the next step
             return None
-        self.last_symmetry, self.last_restart, self.last_repaired = 0, False, False
+        self.last_symmetry, self.last_restart, self.last_repaired, self.last_slowed = 0, False, False, False
         if self.last_reject in ("too_fast", "vertical", "unseen", "unsafe"):
             retry = None
             if self.cfg.restart_withheld and len(self._ctx) > 1:
@@ -154,6 +157,8 @@ class DTPlanner:
                 retry = self._symmetric_retry(obs)
             if retry is None and self.cfg.repair_iters > 0:
                 retry = self._repair(traj, obs)
+            if retry is None and self.cfg.slow_retry and self.last_reject in ("too_fast", "unseen"):
+                retry = self._slowed(traj, obs)
             if retry is not None:
                 self.last_reject = None
                 self._flown = retry
@@ -219,30 +224,22 @@ class DTPlanner:
         return traj, traj if reject is None else None
 
     def _repair(self, traj: Trajectory, obs: Observation) -> Trajectory | None:
-        """``repair_iters``: the DT's withheld plan pushed out of the clearance floor, or None if that fails.
-
-        Each round moves every sample of the plan that lies within ``min_clearance_m`` + ``repair_margin_m`` of a
-        known obstacle outward along the map's clearance gradient by the shortfall, then refits a3..a5 to the
-        samples from the same reference state. The DT's intent (where it heads, how fast) is kept where the way is
-        clear; near an obstacle the plan slides along its side (docs/decisions.md D30)."""
+        """``repair_iters``: the DT's withheld plan pushed out of the clearance floor (``planner.amend``), or None."""
         if self.cfg.min_clearance_m <= 0:
             return None
-        grid = LocalGrid.from_observation(obs)
-        tau = np.linspace(0.0, traj.duration_s, 11)[1:]
-        head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
-        want = self.cfg.min_clearance_m + self.cfg.repair_margin_m
-        for _ in range(self.cfg.repair_iters):
-            pts = traj.sample(traj.stamp_s + tau)
-            d, g = grid.distance_gradient(pts[:, :2])
-            norm = np.linalg.norm(g, axis=1)
-            low = (d < want) & (norm > 1e-6)
-            if not low.any():
-                break
-            pts[low, :2] += ((want - d[low]) / norm[low])[:, None] * g[low]
-            traj = self._trajectory(quintic.fit_tail(head, tau, pts).ravel(), obs)
-            if self._check(traj, obs) is None:
-                self.last_repaired = True
-                return traj
+        fixed = pushed_out(traj, LocalGrid.from_observation(obs), self.cfg.min_clearance_m + self.cfg.repair_margin_m,
+                           self.cfg.repair_iters, lambda tail: self._trajectory(tail.ravel(), obs),
+                           lambda t: self._check(t, obs) is None)
+        self.last_repaired = fixed is not None
+        return fixed
+
+    def _slowed(self, traj: Trajectory, obs: Observation) -> Trajectory | None:
+        """``slow_retry``: the withheld plan along its own path, slowing down, the first retime that passes."""
+        for f in SLOW_END_FRACTIONS:
+            slow = slowed(traj, f)
+            if self._check(slow, obs) is None:
+                self.last_slowed = True
+                return slow
         return None
 
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:

@@ -116,6 +116,8 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
             traj = new
             if getattr(planner, "last_repaired", False):
                 log.event(state.stamp_s, "repaired")
+            if getattr(planner, "last_slowed", False):
+                log.event(state.stamp_s, "slowed")
             if getattr(planner, "last_mode", 0):
                 log.event(state.stamp_s, "other_mode", rank=int(planner.last_mode))
         if getattr(planner, "last_guided", False):

@@ -38,6 +38,10 @@ class ScheduledRTG:
         return self.inner.last_repaired
 
     @property
+    def last_slowed(self) -> bool:
+        return self.inner.last_slowed
+
+    @property
     def last_guided(self) -> bool:
         return self.inner.last_guided
 

@@ -473,7 +473,7 @@ def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):
         scheduled.plan(dataclasses.replace(obs, stamp_s=5.0 + 0.5 * k))
         seen.append(dt.rtg)
         assert scheduled.last_reject == dt.last_reject and scheduled.last_repaired == dt.last_repaired
-        assert scheduled.last_mode == dt.last_mode
+        assert scheduled.last_mode == dt.last_mode and scheduled.last_slowed == dt.last_slowed
     assert seen == [lo, lo, hi, hi]
     scheduled.reset(obs.goal_ned_m)
     scheduled.plan(dataclasses.replace(obs, stamp_s=20.0))
