@@ -122,11 +122,13 @@ def _rel(path: Path) -> str:
 def _progress_md(results: dict[str, Any], order: list[str]) -> list[str]:
     """Over all episodes (failed ones too): how far along the start-goal line each row got, and how."""
     lines = ["| Method | suite | episodes | success | collisions | mean progress to goal | mean distance flown (m) "
-             "| no-plan steps | repaired plans |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| time within 0.5 m | no-plan steps | repaired plans |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for lab in order:
         for suite, v in sorted(results["summary"].get(lab, {}).items()):
             lines.append(f"| {display_name(lab)} | {suite} | {v['episodes']} | {v['successes']} | {v['collisions']} "
                          f"| {100 * v['progress_mean']:.0f} % | {v['flight_dist_all_m']:.1f} "
+                         f"| {100 * v['near_time_frac_all']:.0f} % "
                          f"| {100 * v['no_plan_frac_all']:.0f} % | {100 * v['repaired_frac_all']:.0f} % |")
     return lines
 
@@ -174,12 +176,17 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         "", "## Claims, camera sensing (the drone's own view)", "", *_claims_md(claims["camera"]), "",
         "## Camera sensing", "", f"Reproduce: `{res['camera']['command']}`", "",
         *_table_body(res["camera"], ["grid", "random"], order),
-        "Over all episodes, failed ones included (progress: share of the start–goal distance closed; no-plan: "
+        "Over all episodes, failed ones included (progress: share of the start–goal distance closed; time within "
+        "0.5 m: share of the flight time the vehicle centre spent within 0.5 m of an obstacle surface; no-plan: "
         "steps where the DT's plan and every retry were withheld by the plan check, and the fallback flew; "
         "repaired: steps that flew the DT's plan pushed out of the clearance floor by the shield, D30):", "",
         *_progress_md(res["camera"], order), "",
-        "## Oracle sensing (ground-truth window), for comparison", "", f"Reproduce: `{res['oracle']['command']}`",
-        "", *_claims_md(claims["oracle"]), "", *_table_body(res["oracle"], ["grid", "random"], order),
+        "## Oracle sensing (ground-truth window), for comparison", "",
+        "The ground-truth window fills obstacles solid and shows sides the camera never sees, so it counts several "
+        "times the cells of a camera window (`scripts/cell_term.py`, D41); a model trained on camera windows reads "
+        "the same RTG differently here. The table below is that model on other inputs, not an oracle-trained one.",
+        "", f"Reproduce: `{res['oracle']['command']}`", "", *_claims_md(claims["oracle"]), "",
+        *_table_body(res["oracle"], ["grid", "random"], order),
         "## RTG changed mid-flight", "",
         f"`flightstack eval --planners dt --rtg {r0:g} --rtg-switch {t_sw:g}:{r1:g} --suite both --episodes 1 "
         f"--seed {HELD_OUT_SEED} --sensing camera --model {_rel(model_dir)} --out {runs / 'switch'}`", "",

@@ -44,6 +44,17 @@ def obstacle_count(world: World, pos: np.ndarray, radius_m: float = OBS_COUNT_RA
     return len(world.obstacles_within(np.asarray(pos, dtype=float), radius_m))
 
 
+def near_time_frac(world: World, t: np.ndarray, pos: np.ndarray, radius_m: float = OBS_COUNT_RADIUS_M) -> float:
+    """Share of the flight's time the vehicle centre spent within ``radius_m`` of an obstacle surface (each
+    sample weighted by the time to the next): how long a flight stays close, where the obstacle count says how
+    many obstacles it passed close (docs/decisions.md D41)."""
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2 or t[-1] <= t[0]:
+        return 0.0
+    near = world.distance(np.asarray(pos, dtype=float))[:-1] < radius_m
+    return float(np.diff(t)[near].sum() / (t[-1] - t[0]))
+
+
 def resample_by_arclength(pos: np.ndarray, spacing_m: float = DTW_SPACING_M) -> np.ndarray:
     """Points every ``spacing_m`` along the path, so that DTW compares where the paths go and not how fast
     (a slow planner would otherwise contribute more samples per metre)."""
@@ -84,6 +95,7 @@ def episode_metrics(world: World, t: np.ndarray, pos: np.ndarray, outcome: str,
         "obs_count": obstacle_count(world, pos),
         "min_clearance_m": round(min_clearance(world, pos), 4),
         "mean_clearance_m": round(mean_clearance(world, pos), 4),
+        "near_time_frac": round(near_time_frac(world, t, pos), 4),
         "plan_ms_mean": round(float(ms.mean()), 4) if len(ms) else 0.0,
         "plan_ms_p95": round(float(np.percentile(ms, 95)), 4) if len(ms) else 0.0,
         "n_plans": len(ms),

@@ -46,6 +46,7 @@ def test_figures_recompute_from_episode_files(run):
         assert e["flight_dist_m"] == pytest.approx(metrics.flight_distance(pos), abs=1e-3)
         assert e["obs_count"] == metrics.obstacle_count(world, pos)
         assert e["min_clearance_m"] == pytest.approx(metrics.min_clearance(world, pos), abs=1e-3)
+        assert e["near_time_frac"] == pytest.approx(metrics.near_time_frac(world, t, pos), abs=1e-4)
         assert doc["events"][-1]["kind"] == e["outcome"]
 
 
@@ -62,5 +63,6 @@ def test_summary_means_match_the_episodes(run):
     for e in res["episodes"]:
         s = res["summary"][e["planner"]][e["suite"]]
         assert s["episodes"] == 1
+        assert s["near_time_frac_all"] == pytest.approx(e["near_time_frac"])
         if e["success"]:
             assert s["flight_time_s"] == pytest.approx(e["flight_time_s"])

@@ -26,3 +26,18 @@ def test_obstacle_count_and_clearance():
     pos = np.stack([np.linspace(0, 10, 500), np.zeros(500), np.full(500, -1.5)], axis=1)
     assert metrics.obstacle_count(w, pos) == 1  # 0.4 m from the first, 0.8 m from the second
     np.testing.assert_allclose(metrics.min_clearance(w, pos), 0.4, atol=1e-3)
+
+
+def test_near_time_is_the_share_of_time_within_half_a_metre_of_a_surface():
+    w = World(WorldSpec("t", 0, {}, (0, 0, -1.5), (10, 0, -1.5), ((0, 10), (-2, 2)),
+                        (cylinder((5.0, 0.6), 0.2, 4.0),)))
+    x = np.linspace(0, 10, 1001)
+    pos = np.stack([x, np.zeros_like(x), np.full_like(x, -1.5)], axis=1)
+    t = np.linspace(0, 20, 1001)  # 0.5 m/s
+    # within 0.5 m of the surface (0.7 m of the axis): |x - 5| < sqrt(0.7^2 - 0.6^2) = 0.361 m, 0.72 of 10 m
+    np.testing.assert_allclose(metrics.near_time_frac(w, t, pos), 2 * np.sqrt(0.7 ** 2 - 0.6 ** 2) / 10, atol=2e-3)
+    slow_there = np.where(np.abs(x - 5) < 1.0, 0.04, 0.01)  # four times as long per sample near it
+    t2 = np.concatenate([[0.0], np.cumsum(slow_there[:-1])])
+    assert metrics.near_time_frac(w, t2, pos) > 2.5 * metrics.near_time_frac(w, t, pos)
+    assert metrics.near_time_frac(w, t, pos + np.array([0.0, -1.0, 0.0])) == 0.0
+    assert metrics.near_time_frac(w, t[:1], pos[:1]) == 0.0
