@@ -12,12 +12,14 @@ setup: $(STAMP)
 
 # libusb-1.0-0 is needed at import by open3d and pyrealsense2. torch is pinned to the
 # CPU wheel that lies on disk here; a bare `torch` would pull a multi-GB CUDA build.
-$(STAMP): pyproject.toml
+# constraints.txt pins every other package to the versions the figures in docs/ were
+# measured with: a fresh install had moved the held-out results (docs/decisions.md D42).
+$(STAMP): pyproject.toml constraints.txt
 	@dpkg -s libusb-1.0-0 >/dev/null 2>&1 || { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q libusb-1.0-0; }
 	@[ -x $(PY) ] || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[train,realsense,viz,cluster,dev]'
+	$(PY) -m pip install -q -c constraints.txt torch==2.13.0
+	$(PY) -m pip install -q -c constraints.txt -e '.[train,realsense,viz,cluster,dev]'
 	@touch $@
 
 sim: setup
