@@ -87,19 +87,12 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row.update(metrics.episode_metrics(world, log.t, log.pos, log.outcome, log.plan_ms, log.wall_s))
     start_gap = float(np.linalg.norm(world.goal - world.start))
     row["progress"] = round(1.0 - float(np.linalg.norm(world.goal - np.asarray(log.pos[-1]))) / start_gap, 4)
-    row["no_plan_steps"] = sum(1 for e in log.events if e["kind"] == "no_plan")
-    row["no_plan_frac"] = round(row["no_plan_steps"] / max(row["n_plans"], 1), 4)
-    row["repaired_steps"] = sum(1 for e in log.events if e["kind"] == "repaired")
-    row["repaired_frac"] = round(row["repaired_steps"] / max(row["n_plans"], 1), 4)
-    # Steps that flew the DT's withheld plan slowed down along its own path (slow_retry, D41).
-    row["slowed_steps"] = sum(1 for e in log.events if e["kind"] == "slowed")
-    row["slowed_frac"] = round(row["slowed_steps"] / max(row["n_plans"], 1), 4)
-    # Steps whose local target was turned round a blocked straight way (guide_clearance_m, D35).
-    row["guided_steps"] = sum(1 for e in log.events if e["kind"] == "guided")
-    row["guided_frac"] = round(row["guided_steps"] / max(row["n_plans"], 1), 4)
-    # Steps that flew a mode other than the DT's most likely (several-mode models, D32).
-    row["other_mode_steps"] = sum(1 for e in log.events if e["kind"] == "other_mode")
-    row["other_mode_frac"] = round(row["other_mode_steps"] / max(row["n_plans"], 1), 4)
+    # Steps where the fallback flew (no_plan), that flew the DT's plan pushed out of the clearance floor
+    # (repaired, D30) or its withheld plan slowed down (slowed, D41), whose local target was turned round a
+    # blocked straight way (guided, D35), or that flew a mode other than the DT's most likely (other_mode, D32).
+    for kind in ("no_plan", "repaired", "slowed", "guided", "other_mode"):
+        row[f"{kind}_steps"] = sum(1 for e in log.events if e["kind"] == kind)
+        row[f"{kind}_frac"] = round(row[f"{kind}_steps"] / max(row["n_plans"], 1), 4)
     name = episode_name(job.suite, job.seed, job.label)
     row["episode_file"] = f"episodes/{name}.json"
     doc = {"planner": job.planner, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,

@@ -72,7 +72,7 @@ class DTRuntimeConfig:
     slow_retry: bool = False
     """When the plan is withheld as ``unseen`` or ``too_fast`` and the retries and the repair found nothing, the
     DT's (restarted) plan is flown along its own path slowing down (to half its end speed, else to rest at the
-    end of the horizon; ``planner.retime``) if that passes the whole check. It covers less of its way in the
+    end of the horizon; ``planner.amend``) if that passes the whole check. It covers less of its way in the
     time checked, so where the camera has not yet seen round a corner the vehicle slows into it instead of
     braking (docs/decisions.md D41). False = off."""
     repair_margin_m: float = field(default=0.05, metadata={"min": 0.0, "max": 0.5})

@@ -70,6 +70,16 @@ def step_rewards(reward: np.ndarray, timing: str) -> np.ndarray:
     raise ValueError(f"reward timing must be 'next' or 'current', got {timing!r}")
 
 
+def trajectory_rewards(rec, reward_timing: str, progress_per_m: float = 0.0) -> np.ndarray:
+    """(T,) what each step of a record (``planner.dataset.TrajectoryRecord``) earns towards its RTG: its cell
+    count at ``reward_timing`` (:func:`step_rewards`), plus ``progress_per_m`` per metre it brings the drone nearer
+    the goal (D38)."""
+    rewards = step_rewards(rec.reward, reward_timing).astype(float)
+    if progress_per_m:
+        rewards = rewards + progress_per_m * progress_m(rec.pos_ned_m, rec.meta["goal_ned_m"])
+    return rewards
+
+
 def label_mask(stamp_s: np.ndarray, perturbed: np.ndarray | None, action: np.ndarray, horizon_s: float,
                action_label: str) -> np.ndarray:
     """(T,) which steps carry an expert label. ``executed``: none of the plans flown over the step's horizon
@@ -134,9 +144,7 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
         ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon, action_label)
         parts["action"].append(np.where(ok[:, None], action, 0.0))
         parts["ok"].append(ok)
-        rewards = step_rewards(rec.reward, reward_timing).astype(float)
-        if progress_per_m:
-            rewards = rewards + progress_per_m * progress_m(rec.pos_ned_m, rec.meta["goal_ned_m"])
+        rewards = trajectory_rewards(rec, reward_timing, progress_per_m)
         parts["reward"].append(rewards)
         parts["rtg"].append(n_step_rtg(rewards, n_step))
         parts["start"].append(np.full(n, offset))

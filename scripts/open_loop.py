@@ -23,8 +23,8 @@ import numpy as np
 from flightstack.settings import load_sim_config
 from planner.dataset import decode, load_manifest
 from planner.policy import DTPlanner
-from planner.reward import n_step_rtg, progress_m
-from planner.train_data import step_rewards
+from planner.reward import n_step_rtg
+from planner.train_data import trajectory_rewards
 from sim.world import World
 from sim.worlds import make_world
 
@@ -39,8 +39,7 @@ def one_flight(p: DTPlanner, rec, world: World) -> list[tuple[float, float, floa
     basis = np.stack([tau ** 3, tau ** 4, tau ** 5])
     pos = np.asarray(rec.pos_ned_m, float)
     maps = rec.o_map(tuple(card["obs_shape"]))
-    ret = step_rewards(rec.reward, card["reward_timing"]).astype(float)
-    ret += card.data.get("reward_progress_per_m", 0.0) * progress_m(pos, rec.meta["goal_ned_m"])
+    ret = trajectory_rewards(rec, card["reward_timing"], card.data.get("reward_progress_per_m", 0.0))
     rtg = n_step_rtg(ret, card["n_step"]) / card["rtg_scale"]
     ctx, out = [], []
     for t in range(len(pos) - steps):
