@@ -5,7 +5,8 @@ shipped one by default) is given the same flight's last K steps (maps, targets a
 in training) and predicts a3..a5. Its plan is the expert's flown path over the horizon plus the difference the
 predicted tail makes (both share the step's reference state, so the head cancels); the true world gives the
 clearance of both. Prints JSON: per band of the expert's clearance, how much nearer the DT's plan comes (median,
-mean), how often it is more than 2 cm nearer, and the median of the largest horizontal gap between the two plans.
+mean), how often it is more than 2 cm nearer, and the median of the largest horizontal gap between the two plans
+(and, for a several-mode model, between the expert's and the nearest of the DT's modes).
 
     .venv/bin/python scripts/open_loop.py --data DATA --suite random [--limit 40]
 
@@ -32,7 +33,8 @@ BANDS_M = ((0.0, 0.5), (0.5, 0.8), (0.8, 1.2), (1.2, np.inf))
 
 
 def one_flight(p: DTPlanner, rec, world: World) -> list[tuple[float, float, float]]:
-    """(expert clearance, DT plan clearance, largest horizontal gap) for each step with a whole horizon left."""
+    """(expert clearance, DT plan clearance, largest horizontal gap, the same for the nearest of the DT's modes) for
+    each step with a whole horizon left; the DT's plan is its most likely mode's."""
     card = p.card
     steps = round(p.horizon_s * 2)  # 2 Hz records
     tau = np.arange(1, steps + 1) * 0.5
@@ -51,11 +53,11 @@ def one_flight(p: DTPlanner, rec, world: World) -> list[tuple[float, float, floa
         modes = p._predict(ctx)
         if modes is None:
             continue
-        tail_gap = (p.norm.action_out(modes[0]) - np.asarray(rec.action[t], float)).reshape(3, 3)
+        offsets = [((p.norm.action_out(m) - np.asarray(rec.action[t], float)).reshape(3, 3) @ basis).T for m in modes]
+        gaps = [float(np.linalg.norm(o[:, :2], axis=1).max()) for o in offsets]
         flown = pos[t + 1:t + 1 + steps]
-        planned = flown + (tail_gap @ basis).T
-        out.append((float(world.distance(flown).min()), float(world.distance(planned).min()),
-                    float(np.linalg.norm((tail_gap @ basis).T[:, :2], axis=1).max())))
+        out.append((float(world.distance(flown).min()), float(world.distance(flown + offsets[0]).min()), gaps[0],
+                    min(gaps)))
     return out
 
 
@@ -82,7 +84,7 @@ def main() -> None:
         rows += one_flight(p, rec, worlds[key])
     if not rows:
         raise SystemExit(f"{args.data}: no goal trajectory of suite {args.suite}")
-    ex, dt, gap = (np.array(c) for c in zip(*rows))
+    ex, dt, gap, best = (np.array(c) for c in zip(*rows))
     bands = []
     for lo, hi in BANDS_M:
         s = (ex >= lo) & (ex < hi)
@@ -91,7 +93,8 @@ def main() -> None:
                           "dt_minus_expert_median_m": round(float(np.median(dt[s] - ex[s])), 3),
                           "dt_minus_expert_mean_m": round(float(np.mean(dt[s] - ex[s])), 3),
                           "dt_nearer_share": round(float(np.mean(dt[s] < ex[s] - 0.02)), 3),
-                          "largest_gap_median_m": round(float(np.median(gap[s])), 3)})
+                          "largest_gap_median_m": round(float(np.median(gap[s])), 3),
+                          "largest_gap_nearest_mode_median_m": round(float(np.median(best[s])), 3)})
     near = ex < 1.2
     print(json.dumps({"data": str(args.data), "suite": args.suite, "trajectories": n, "steps": len(rows),
                       "bands": bands, "within_0_5_m_share_dt": round(float(np.mean(dt[near] < 0.5)), 3),
