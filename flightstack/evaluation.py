@@ -225,12 +225,9 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "collisions": sum(r["collided"] for r in rs),
                              "progress_mean": round(float(np.mean([r["progress"] for r in rs])), 4),
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
-                             "no_plan_frac_all": round(float(np.mean([r["no_plan_frac"] for r in rs])), 4),
-                             "repaired_frac_all": round(float(np.mean([r["repaired_frac"] for r in rs])), 4),
-                             "near_time_frac_all": round(float(np.mean([r["near_time_frac"] for r in rs])), 4),
-                             "slowed_frac_all": round(float(np.mean([r["slowed_frac"] for r in rs])), 4),
-                             "other_mode_frac_all": round(float(np.mean([r["other_mode_frac"] for r in rs])), 4),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4)}
+        for kind in ("no_plan", "repaired", "slowed", "other_mode", "near_time"):  # over all episodes
+            s[f"{kind}_frac_all"] = round(float(np.mean([r[f"{kind}_frac"] for r in rs])), 4)
         for key in SUMMARY_KEYS:
             vals = [r[key] for r in ok if r.get(key) is not None]
             s[key] = round(float(np.mean(vals)), 4) if vals else None

@@ -28,15 +28,27 @@ def flight_time(t: np.ndarray) -> float:
     return float(t[-1] - t[0]) if len(t) > 1 else 0.0
 
 
+def clearance_figures(d: np.ndarray, t: np.ndarray | None = None, radius_m: float = OBS_COUNT_RADIUS_M
+                      ) -> dict[str, float]:
+    """From the distances ``d`` (m) of the flown samples to an obstacle surface (``World.distance``, asked once):
+    the smallest, the mean, and given the sample times ``t`` the share of the flight's time within ``radius_m``
+    (each sample weighted by the time to the next; docs/decisions.md D41)."""
+    d = np.asarray(d, dtype=float)
+    out = {"min": float(d.min()) if len(d) else float("inf"), "mean": float(np.mean(d)) if len(d) else float("inf")}
+    if t is not None:
+        t = np.asarray(t, dtype=float)
+        span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+        out["near_frac"] = float(np.diff(t)[d[:-1] < radius_m].sum() / span) if span > 0 else 0.0
+    return out
+
+
 def min_clearance(world: World, pos: np.ndarray) -> float:
     """Smallest distance (m) from the vehicle centre to an obstacle surface over the flight."""
-    d = world.distance(np.asarray(pos, dtype=float))
-    return float(d.min()) if len(d) else float("inf")
+    return clearance_figures(world.distance(np.asarray(pos, dtype=float)))["min"]
 
 
 def mean_clearance(world: World, pos: np.ndarray) -> float:
-    d = world.distance(np.asarray(pos, dtype=float))
-    return float(np.mean(d)) if len(d) else float("inf")
+    return clearance_figures(world.distance(np.asarray(pos, dtype=float)))["mean"]
 
 
 def obstacle_count(world: World, pos: np.ndarray, radius_m: float = OBS_COUNT_RADIUS_M) -> int:
@@ -45,14 +57,9 @@ def obstacle_count(world: World, pos: np.ndarray, radius_m: float = OBS_COUNT_RA
 
 
 def near_time_frac(world: World, t: np.ndarray, pos: np.ndarray, radius_m: float = OBS_COUNT_RADIUS_M) -> float:
-    """Share of the flight's time the vehicle centre spent within ``radius_m`` of an obstacle surface (each
-    sample weighted by the time to the next): how long a flight stays close, where the obstacle count says how
-    many obstacles it passed close (docs/decisions.md D41)."""
-    t = np.asarray(t, dtype=float)
-    if len(t) < 2 or t[-1] <= t[0]:
-        return 0.0
-    near = world.distance(np.asarray(pos, dtype=float))[:-1] < radius_m
-    return float(np.diff(t)[near].sum() / (t[-1] - t[0]))
+    """Share of the flight's time the vehicle centre spent within ``radius_m`` of an obstacle surface: how long a
+    flight stays close, where the obstacle count says how many obstacles it passed close."""
+    return clearance_figures(world.distance(np.asarray(pos, dtype=float)), t, radius_m)["near_frac"]
 
 
 def resample_by_arclength(pos: np.ndarray, spacing_m: float = DTW_SPACING_M) -> np.ndarray:
@@ -85,6 +92,7 @@ def episode_metrics(world: World, t: np.ndarray, pos: np.ndarray, outcome: str,
     ftime = flight_time(t)
     sim_s = ftime
     ms = np.asarray(plan_ms, dtype=float)
+    clear = clearance_figures(world.distance(pos), t)
     return {
         "success": outcome == "goal",
         "collided": outcome == "collision",
@@ -93,9 +101,9 @@ def episode_metrics(world: World, t: np.ndarray, pos: np.ndarray, outcome: str,
         "flight_time_s": round(ftime, 4),
         "avg_vel_m_s": round(dist / ftime, 4) if ftime > 0 else 0.0,
         "obs_count": obstacle_count(world, pos),
-        "min_clearance_m": round(min_clearance(world, pos), 4),
-        "mean_clearance_m": round(mean_clearance(world, pos), 4),
-        "near_time_frac": round(near_time_frac(world, t, pos), 4),
+        "min_clearance_m": round(clear["min"], 4),
+        "mean_clearance_m": round(clear["mean"], 4),
+        "near_time_frac": round(clear["near_frac"], 4),
         "plan_ms_mean": round(float(ms.mean()), 4) if len(ms) else 0.0,
         "plan_ms_p95": round(float(np.percentile(ms, 95)), 4) if len(ms) else 0.0,
         "n_plans": len(ms),

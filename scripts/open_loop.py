@@ -32,12 +32,13 @@ from sim.worlds import make_world
 BANDS_M = ((0.0, 0.5), (0.5, 0.8), (0.8, 1.2), (1.2, np.inf))
 
 
-def one_flight(p: DTPlanner, rec, world: World) -> list[tuple[float, float, float]]:
+def one_flight(p: DTPlanner, rec, world: World) -> list[tuple[float, float, float, float]]:
     """(expert clearance, DT plan clearance, largest horizontal gap, the same for the nearest of the DT's modes) for
     each step with a whole horizon left; the DT's plan is its most likely mode's."""
     card = p.card
-    steps = round(p.horizon_s * 2)  # 2 Hz records
-    tau = np.arange(1, steps + 1) * 0.5
+    period = float(np.median(np.diff(rec.stamp_s)))  # the records' step (2 Hz)
+    steps = round(p.horizon_s / period)
+    tau = np.arange(1, steps + 1) * period
     basis = np.stack([tau ** 3, tau ** 4, tau ** 5])
     pos = np.asarray(rec.pos_ned_m, float)
     maps = rec.o_map(tuple(card["obs_shape"]))
