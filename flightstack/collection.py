@@ -48,9 +48,13 @@ class CollectError(Exception):
     """The data directory or the cluster cannot be used; the message says what to do."""
 
 
-def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig) -> tuple[str, bytes, dict]:
-    """Fly one expert trajectory; returns (name, encoded record, summary)."""
+def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,
+            on_policy: dict[str, Any] | None = None) -> tuple[str, bytes, dict]:
+    """Fly one expert trajectory (or with ``on_policy``, one relabelled DT flight); returns (name, encoded
+    record, summary)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if on_policy is not None:
+        return fly_on_policy_job(job, sim, pcfg, cfg, on_policy)
     from planner.rollout import fly
     from sim.world import World
     from sim.worlds import make_world
@@ -87,8 +91,56 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
                                    "wall_s": log.wall_s}
 
 
+def on_policy_rtg(job: TrajectoryJob, rtg: tuple[float, float]) -> float:
+    """The RTG the DT flies trajectory ``job`` at (a seeded uniform draw within ``rtg``)."""
+    return round(float(np.random.default_rng([job.world_seed, job.index, 23]).uniform(*rtg)), 4)
+
+
+def fly_on_policy_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,
+                      on_policy: dict[str, Any]) -> tuple[str, bytes, dict]:
+    """Fly the DT (``on_policy["model"]``, at a drawn RTG) and label each of its steps with a branch flown by
+    the job's expert in its drawn style (``planner/onpolicy.py``)."""
+    import copy
+    import time
+
+    from planner.onpolicy import fly_relabelled
+    from sim.world import World
+    from sim.worlds import make_world
+
+    t0 = time.perf_counter()
+    spec = make_world(job.suite, job.world_seed, sim.worlds)
+    start, goal = draw_endpoints(World(spec), job, cfg, sim.worlds.layout)
+    world = World(dataclasses.replace(spec, start_ned_m=tuple(start), goal_ned_m=tuple(goal)))
+    sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
+    style = draw_style(job, cfg)
+    expert = make_planner(job.expert, styled(pcfg, job.expert, style))
+    rtg = on_policy_rtg(job, tuple(on_policy["rtg"]))
+    dt = make_planner("dt", pcfg, on_policy["model"], rtg=rtg)
+    run = fly_relabelled(world, dt, lambda: copy.deepcopy(expert), sensing, sim.observation, sim.episode,
+                         sim.dynamics, cfg, int(on_policy["branch_steps"]), seed=job.index)
+    log, steps = run.log, run.steps
+    maps = np.stack([o.o_map for o in steps])
+    done = np.zeros(len(steps), bool)
+    done[-1] = True
+    labelled = int(np.isfinite(run.action).all(axis=1).sum())
+    meta = {"index": job.index, "suite": job.suite, "world_seed": job.world_seed, "expert": job.expert,
+            "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
+            "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
+            "horizon_s": cfg.horizon_s, "style": style,
+            "on_policy": {"model": str(on_policy["model"]), "rtg": rtg, "labelled_steps": labelled}}
+    rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), run.action,
+                           np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
+                           np.stack([o.pos_ned_m for o in steps]), branch_cells=run.branch_cells,
+                           branch_pos=run.branch_pos)
+    return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
+                                   "wall_s": round(time.perf_counter() - t0, 2)}
+
+
 def _settings(suites: list[str], seed: int, sensing: str, cfg: CollectConfig, sim: SimConfig,
-              pcfg: PlannersConfig) -> dict[str, Any]:
+              pcfg: PlannersConfig, on_policy: dict[str, Any] | None = None) -> dict[str, Any]:
+    if on_policy is not None:  # the DT flies: its runtime and every episode setting shape the record
+        return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": to_dict(sim),
+                "planners": to_dict(pcfg), "on_policy": on_policy}
     # Only the experts fly here: the DT runtime section, and episode settings only the DT's runtime reads,
     # do not change what is recorded (so a collection made before such a setting existed still resumes).
     dt_only = {f.name for f in dataclasses.fields(sim.episode) if f.metadata.get("dt_only")}
@@ -148,15 +200,16 @@ def _ray(jobs: list[TrajectoryJob], address: str, args: tuple) -> Iterator[tuple
 
 def collect(n: int, suites: list[str], out: Path, seed: int, sensing: str, workers: int, cfg: CollectConfig,
             sim: SimConfig, pcfg: PlannersConfig, ray_address: str | None = None,
-            progress: bool = True) -> dict[str, Any]:
-    """Collect ``n`` trajectories into ``out`` (resuming), then write the manifest."""
-    settings = _settings(suites, seed, sensing, cfg, sim, pcfg)
+            progress: bool = True, on_policy: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Collect ``n`` trajectories into ``out`` (resuming), then write the manifest. ``on_policy``
+    (``{"model", "model_sha256", "rtg": [lo, hi], "branch_steps"}``): relabelled DT flights instead."""
+    settings = _settings(suites, seed, sensing, cfg, sim, pcfg, on_policy)
     prepare(out, settings)
     jobs = plan_jobs(n, suites, seed, sensing, cfg)
     todo = [j for j in jobs if not (out / TRAJ_DIR / f"{j.name}.npz").exists()]
     if len(todo) < len(jobs):
         print(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} trajectories already collected", file=sys.stderr)
-    args = (sim, pcfg, cfg)
+    args = (sim, pcfg, cfg, on_policy)
     stream = _ray(todo, ray_address, args) if ray_address else _local(todo, workers, args)
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="collect", unit="traj", disable=not progress,
                file=sys.stderr)

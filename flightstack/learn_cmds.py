@@ -28,10 +28,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     help="spread work over a Ray cluster ('local' starts one)")
     co.add_argument("--config", default=None, help="collect YAML (default config/collect.yaml)")
     co.add_argument("--sim-config", default=None, help="sim YAML (default config/sim.yaml)")
+    co.add_argument("--on-policy", default=None, metavar="MODEL_DIR",
+                    help="fly this DT model instead and label each of its steps with the expert's branch "
+                         "(DAgger, docs/decisions.md D43)")
+    co.add_argument("--on-policy-rtg", default="9.5,16.5", metavar="LO,HI",
+                    help="with --on-policy: the DT's RTG, drawn per trajectory within [LO, HI]")
     co.add_argument("--no-progress", action="store_true")
 
     tr = sub.add_parser("train", help="train the autoencoder and the DT, export ONNX and the model card")
-    tr.add_argument("--data", required=True)
+    tr.add_argument("--data", required=True, action="append",
+                    help="data directory; repeat to train on several as one (e.g. expert and on-policy data)")
     tr.add_argument("--out", required=True, help="model directory, e.g. models/NAME")
     tr.add_argument("--config", default=None, help="training YAML (default config/train.yaml)")
     tr.add_argument("--n-step", default=None, help="override the config's N-step RTG: N, or 'episode' (ablation)")
@@ -69,11 +75,14 @@ def cmd_collect(args: argparse.Namespace) -> int:
     if last_world >= HELD_OUT_SEED_MIN:
         raise LearnUsageError(f"--seed: worlds {args.seed}..{last_world} reach the held-out range "
                               f"(>= {HELD_OUT_SEED_MIN}); collect from a lower seed")
+    sim = load_sim_config(args.sim_config)
+    # A branch flies the action's whole horizon (2 s = 4 plan periods at 2 Hz).
+    on_policy = _on_policy(args, max(1, round(cfg.horizon_s * sim.episode.plan_rate_hz)))
     t0 = time.perf_counter()
     try:
         manifest = collect(args.trajectories, suites, Path(args.out), args.seed, args.sensing, args.workers, cfg,
-                           load_sim_config(args.sim_config), load_planners_config(), ray_address=args.ray,
-                           progress=not args.no_progress)
+                           sim, load_planners_config(), ray_address=args.ray,
+                           progress=not args.no_progress, on_policy=on_policy)
     except CollectError as exc:
         raise LearnUsageError(str(exc)) from None
     summary = {k: manifest[k] for k in ("trajectories", "steps", "bytes_per_step", "digest")}
@@ -85,12 +94,34 @@ def cmd_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _on_policy(args: argparse.Namespace, branch_steps: int) -> dict | None:
+    """``--on-policy``'s settings for the collection (the model named by its ONNX hashes, so that resuming
+    with another model is refused)."""
+    if args.on_policy is None:
+        return None
+    from planner.card import CardError, load_card
+
+    try:
+        card = load_card(Path(args.on_policy))
+    except (CardError, FileNotFoundError) as exc:
+        raise LearnUsageError(f"--on-policy {args.on_policy}: {exc}") from None
+    try:
+        lo, hi = (float(v) for v in args.on_policy_rtg.split(","))
+    except ValueError:
+        raise LearnUsageError(f"--on-policy-rtg: expected LO,HI, got {args.on_policy_rtg!r}") from None
+    if not lo <= hi:
+        raise LearnUsageError(f"--on-policy-rtg: LO must not exceed HI, got {lo},{hi}")
+    return {"model": str(Path(args.on_policy)), "onnx_sha256": card["onnx_sha256"], "rtg": [lo, hi],
+            "branch_steps": branch_steps}
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from planner.train import TrainConfig, train
 
-    data = Path(args.data)
-    if not (data / "manifest.json").exists():
-        raise LearnUsageError(f"--data {data}: no manifest.json (make one with `flightstack collect`)")
+    data = [Path(d) for d in args.data]
+    for d in data:
+        if not (d / "manifest.json").exists():
+            raise LearnUsageError(f"--data {d}: no manifest.json (make one with `flightstack collect`)")
     cfg = load(TrainConfig, args.config or CONFIG_DIR / "train.yaml")
     if args.n_step is not None:
         if args.n_step == "episode":

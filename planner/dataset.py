@@ -5,7 +5,9 @@ flattened 100 × 100 × 10 window, 12 500 bytes before compression), ``o_target`
 (a3..a5 per axis in SI units, (3, 3) as 9 float32, fitted to the executed reference), ``plan_action`` (the same
 fitted to the expert's own plan of that step), ``perturbed`` (the steps an injected plan flew), ``reward``
 (int32), ``done``, and the step's stamp and reference
-position; plus a JSON ``meta`` string (world, expert, start, goal, outcome). The manifest lists every
+position; plus a JSON ``meta`` string (world, expert, start, goal, outcome). On-policy records (a DT flight, each
+step labelled by an expert branch: ``planner/onpolicy.py``) add ``branch_cells`` and ``branch_pos`` and an
+``on_policy`` entry in ``meta``. The manifest lists every
 file with its SHA-256 and carries the dataset digest and reward/RTG statistics per expert.
 No torch here: collection runs without it.
 """
@@ -48,6 +50,11 @@ class TrajectoryRecord:
     perturbed: np.ndarray | None = None
     """(T,) bool: steps where an injected straight-line plan flew instead of the expert's (collection's
     ``perturb_*`` settings); None in files collected before perturbation existed (no step perturbed)."""
+    branch_cells: np.ndarray | None = None
+    """(T, B) int: on-policy records only (``planner/onpolicy.py``): the reward cell count of each window of
+    the expert branch that labels the step (window 0 is the step's own); None in expert flights."""
+    branch_pos: np.ndarray | None = None
+    """(T, B, 3): on-policy records only: the branch's reference position at each of its steps."""
 
     @property
     def steps(self) -> int:
@@ -76,7 +83,9 @@ def encode(rec: TrajectoryRecord) -> bytes:
                         reward=rec.reward.astype(np.int32), done=rec.done.astype(bool),
                         stamp_s=rec.stamp_s.astype(np.float32), pos_ned_m=rec.pos_ned_m.astype(np.float32),
                         **({} if rec.plan_action is None else {"plan_action": rec.plan_action.astype(np.float32)}),
-                        **({} if rec.perturbed is None else {"perturbed": rec.perturbed.astype(bool)}))
+                        **({} if rec.perturbed is None else {"perturbed": rec.perturbed.astype(bool)}),
+                        **({} if rec.branch_cells is None else {"branch_cells": rec.branch_cells.astype(np.int32),
+                                                                "branch_pos": rec.branch_pos.astype(np.float32)}))
     return buf.getvalue()
 
 
@@ -86,7 +95,9 @@ def decode(data: bytes | Path) -> TrajectoryRecord:
         return TrajectoryRecord(json.loads(str(z["meta"])), z["o_map_bits"], z["o_target"], z["action"],
                                 z["reward"], z["done"], z["stamp_s"], z["pos_ned_m"],
                                 z["plan_action"] if "plan_action" in z.files else None,
-                                z["perturbed"] if "perturbed" in z.files else None)
+                                z["perturbed"] if "perturbed" in z.files else None,
+                                z["branch_cells"] if "branch_cells" in z.files else None,
+                                z["branch_pos"] if "branch_pos" in z.files else None)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
@@ -128,9 +139,11 @@ def build_manifest(root: Path, settings: dict[str, Any], n_step: int = 2) -> dic
         expert = rec.meta["expert"]
         entries.append({"file": f"{TRAJ_DIR}/{f.name}", "steps": rec.steps, "sha256": sha256_file(f),
                         "expert": expert, "suite": rec.meta["suite"], "world_seed": rec.meta["world_seed"],
-                        "outcome": rec.meta["outcome"]})
-        rewards.setdefault(expert, []).append(rec.reward)
-        rtgs.setdefault(expert, []).append(n_step_rtg(rec.reward, n_step))
+                        "outcome": rec.meta["outcome"], **({"on_policy": True} if "on_policy" in rec.meta else {})})
+        own = rec.reward if rec.branch_cells is None else rec.branch_cells[:, 0]  # on-policy: the expert's branch
+        rewards.setdefault(expert, []).append(own)
+        rtgs.setdefault(expert, []).append(n_step_rtg(rec.reward, n_step) if rec.branch_cells is None
+                                           else rec.branch_cells[:, :n_step].sum(axis=1))
         p = per.setdefault(expert, {"trajectories": 0, "steps": 0, "successes": 0, "collisions": 0,
                                     "with_detours": 0, "detour_steps": 0, "collisions_with_detours": 0})
         detours = int(rec.meta.get("perturbed_steps", 0))

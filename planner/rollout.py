@@ -7,6 +7,7 @@ PX4-like controller, integrated at 100 Hz. The flight ends at the goal, at a col
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -76,44 +77,67 @@ class EpisodeLog:
 StepHook = Callable[[Observation, "Trajectory | None", VehicleState], None]
 
 
-def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: ObservationConfig,
-        ep_cfg: EpisodeConfig, dyn_cfg: DynamicsConfig, seed: int = 0,
-        on_step: StepHook | None = None) -> EpisodeLog:
-    """Fly ``planner`` from the world's start to its goal; returns the log. ``on_step`` sees each plan step."""
-    wall0 = time.perf_counter()
-    log = EpisodeLog()
-    goal = world.goal
-    yaw0 = float(np.arctan2(goal[1] - world.start[1], goal[0] - world.start[0]))
-    dyn = Multicopter(dyn_cfg, world.start, seed=seed, yaw_rad=yaw0)
-    planner.reset(goal)
-    sensing.reset()
-    traj = Trajectory.hold(0.0, world.start)
-    steps_per_plan = max(round(dyn_cfg.rate_hz / ep_cfg.plan_rate_hz), 1)
-    sp_every = max(round(dyn_cfg.rate_hz / ep_cfg.setpoint_rate_hz), 1)
-    rec_every = max(round(dyn_cfg.rate_hz / ep_cfg.record_rate_hz), 1)
-    dt = dyn.dt
-    n_step = 0
-    _record(log, dyn)
-    while log.outcome == "timeout" and dyn.t < ep_cfg.time_limit_s - 1e-9:
-        state = dyn.state()
-        ref_pos, ref_vel, ref_acc = traj.state(state.stamp_s)
-        if np.linalg.norm(ref_pos - state.pos_ned_m) > ep_cfg.stray_limit_m:
-            log.event(state.stamp_s, "reanchor", error_m=round(float(np.linalg.norm(ref_pos - state.pos_ned_m)), 3))
+class Flight:
+    """One flight's running state (vehicle, map source, reference, log), advanced one plan period at a time.
+
+    :func:`fly` runs one to its end; :meth:`branch` copies it (vehicle, map and log, sharing the world), so that
+    another planner can fly on from the same moment while this flight goes on (on-policy relabelling,
+    ``planner/onpolicy.py``)."""
+
+    def __init__(self, world: World, sensing: MapSource, obs_cfg: ObservationConfig, ep_cfg: EpisodeConfig,
+                 dyn_cfg: DynamicsConfig, seed: int = 0):
+        self.world, self.sensing, self.obs_cfg, self.ep_cfg = world, sensing, obs_cfg, ep_cfg
+        self.log = EpisodeLog()
+        self.goal = world.goal
+        yaw0 = float(np.arctan2(self.goal[1] - world.start[1], self.goal[0] - world.start[0]))
+        self.dyn = Multicopter(dyn_cfg, world.start, seed=seed, yaw_rad=yaw0)
+        sensing.reset()
+        self.traj = Trajectory.hold(0.0, world.start)
+        self.steps_per_plan = max(round(dyn_cfg.rate_hz / ep_cfg.plan_rate_hz), 1)
+        self.sp_every = max(round(dyn_cfg.rate_hz / ep_cfg.setpoint_rate_hz), 1)
+        self.rec_every = max(round(dyn_cfg.rate_hz / ep_cfg.record_rate_hz), 1)
+        self.n_step = 0
+        _record(self.log, self.dyn)
+
+    @property
+    def running(self) -> bool:
+        return self.log.outcome == "timeout" and self.dyn.t < self.ep_cfg.time_limit_s - 1e-9
+
+    def branch(self) -> Flight:
+        """An independent copy from this moment, with a log of its own that starts empty (the world and the
+        configs are shared, everything that changes is copied)."""
+        return copy.deepcopy(self, memo={id(self.world): self.world, id(self.obs_cfg): self.obs_cfg,
+                                         id(self.ep_cfg): self.ep_cfg, id(self.log): EpisodeLog()})
+
+    def observe(self) -> Observation:
+        """The map source's window and the reference state now (re-anchored to the vehicle if it strayed)."""
+        state = self.dyn.state()
+        ref_pos, ref_vel, ref_acc = self.traj.state(state.stamp_s)
+        stray = float(np.linalg.norm(ref_pos - state.pos_ned_m))
+        if stray > self.ep_cfg.stray_limit_m:
+            self.log.event(state.stamp_s, "reanchor", error_m=round(stray, 3))
             ref_pos, ref_vel, ref_acc = state.pos_ned_m, state.vel_ned_m_s, state.acc_ned_m_s2
-        o_map, origin = sensing.window(state)
-        obs = build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, goal, obs_cfg, state.yaw_rad,
-                                getattr(sensing, "last_known", None), getattr(sensing, "last_struck", None))
+        o_map, origin = self.sensing.window(state)
+        s = self.sensing
+        return build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, self.goal, self.obs_cfg,
+                                 state.yaw_rad, getattr(s, "last_known", None), getattr(s, "last_struck", None))
+
+    def period(self, planner: Planner, on_step: StepHook | None = None) -> bool:
+        """Observe, plan and fly one plan period; True when the flight ended in it (goal or collision)."""
+        log, ep_cfg, dyn = self.log, self.ep_cfg, self.dyn
+        state = dyn.state()
+        obs = self.observe()
         t0 = time.perf_counter()
         new = planner.plan(obs)
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)
         if new is None or not new.is_finite():
             new = None
-            kept = fallback(traj, state.stamp_s, ep_cfg.fallback, _map_clearance(obs))
-            log.event(state.stamp_s, "no_plan", fallback="keep" if kept is traj else "brake",
+            kept = fallback(self.traj, state.stamp_s, ep_cfg.fallback, _map_clearance(obs))
+            log.event(state.stamp_s, "no_plan", fallback="keep" if kept is self.traj else "brake",
                       reason=getattr(planner, "last_reject", None))
-            traj = kept
+            self.traj = kept
         else:
-            traj = new
+            self.traj = new
             if getattr(planner, "last_repaired", False):
                 log.event(state.stamp_s, "repaired")
             if getattr(planner, "last_slowed", False):
@@ -124,8 +148,9 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
             log.event(state.stamp_s, "guided")
         if on_step is not None:
             on_step(obs, new, state)
+        traj, steps_per_plan, sp_every = self.traj, self.steps_per_plan, self.sp_every
         # Setpoints for this plan period, sampled at the setpoint rate (held between samples, as PX4 does).
-        ts = state.stamp_s + np.arange(0, steps_per_plan, sp_every) * dt
+        ts = state.stamp_s + np.arange(0, steps_per_plan, sp_every) * dyn.dt
         sp_p, sp_v, sp_a = traj.sample(ts, 0), traj.sample(ts, 1), traj.sample(ts, 2)
         look = new is None and ep_cfg.look_at_withheld and getattr(planner, "last_reject", None) == "unseen"
         yaw_sp = heading(traj, state.pos_ned_m, state.stamp_s, ep_cfg.yaw_lookahead_s,
@@ -137,14 +162,29 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
             batch[k, :3] = dyn.pos
             batch[k, 3:6] = dyn.vel
             batch[k, 6] = dyn.yaw
-            n_step += 1
-            if n_step % rec_every == 0:
+            self.n_step += 1
+            if self.n_step % self.rec_every == 0:
                 _record(log, dyn)
-        if _check_end(world, log, batch, goal, ep_cfg, dyn, steps_per_plan, n_step, rec_every):
+        return _check_end(self.world, log, batch, self.goal, ep_cfg, dyn, steps_per_plan, self.n_step, self.rec_every)
+
+    def finish(self) -> EpisodeLog:
+        if self.log.outcome == "timeout":
+            self.log.event(self.log.t[-1], "timeout")
+        self.log.sim_s = self.log.t[-1]
+        return self.log
+
+
+def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: ObservationConfig,
+        ep_cfg: EpisodeConfig, dyn_cfg: DynamicsConfig, seed: int = 0,
+        on_step: StepHook | None = None) -> EpisodeLog:
+    """Fly ``planner`` from the world's start to its goal; returns the log. ``on_step`` sees each plan step."""
+    wall0 = time.perf_counter()
+    planner.reset(world.goal)
+    flight = Flight(world, sensing, obs_cfg, ep_cfg, dyn_cfg, seed)
+    while flight.running:
+        if flight.period(planner, on_step):
             break
-    if log.outcome == "timeout":
-        log.event(log.t[-1], "timeout")
-    log.sim_s = log.t[-1]
+    log = flight.finish()
     log.wall_s = time.perf_counter() - wall0
     return log
 

@@ -21,7 +21,6 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
-from planner.dataset import load_manifest
 from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from planner.dt_objective import chosen_action, dt_loss, init_dt_from
 from planner.train_data import (
@@ -29,7 +28,8 @@ from planner.train_data import (
     StepData,
     fit_normalization,
     fit_rtg_norm,
-    load_steps,
+    load_many,
+    map_res_m,
     split_by_world,
     symmetries,
     transform_maps,
@@ -345,24 +345,24 @@ def _source_model(init_from: Path, cfg: TrainConfig) -> tuple[MapEncoder, Decisi
     return enc, dt, norm, card.data
 
 
-def train(data_dir: Path, out: Path, cfg: TrainConfig, progress: bool = True,
+def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bool = True,
           init_from: Path | None = None) -> dict[str, Any]:
-    """Both phases, then ONNX export and the model card. Returns the training summary. With ``init_from`` (a
-    model directory) phase 1 is skipped: its encoder is reused as it is, its normalization kept, and the DT
-    starts from its weights (fine-tuning; more action modes start as copies of its head)."""
+    """Both phases, then ONNX export and the model card; returns the training summary. With ``init_from`` (a
+    model directory) phase 1 is skipped: its encoder is reused, its normalization kept, the DT starts from its
+    weights (fine-tuning; more modes start as copies of its head). A list of ``data_dir`` trains as one."""
     from planner.export import export_model
 
     set_cpu_mode(cfg)
     t0 = time.perf_counter()
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
-    data = load_steps(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label,
+    data = load_many(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label,
                       cfg.collision_cut_s, progress_per_m=cfg.reward_progress_per_m)
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")
     mats = symmetries() if cfg.augment else symmetries()[:1]
-    res_m = float(load_manifest(data_dir)["settings"]["sim"]["observation"]["res_m"])
+    res_m = map_res_m(data_dir)
     source, init = None, None
     if init_from is not None:
         enc, init, norm, source = _source_model(Path(init_from), cfg)

@@ -80,6 +80,25 @@ def trajectory_rewards(rec, reward_timing: str, progress_per_m: float = 0.0) -> 
     return rewards
 
 
+def branch_rtg(rec, n_step: int | None, reward_timing: str, progress_per_m: float = 0.0) -> np.ndarray:
+    """(T,) the N-step return of an on-policy record's steps (``planner/onpolicy.py``): the same sum as
+    :func:`trajectory_rewards` and :func:`planner.reward.n_step_rtg` make along an expert flight, taken along the
+    expert branch that labels each step (its windows' cell counts, its progress to the goal)."""
+    cells = np.asarray(rec.branch_cells, dtype=float)
+    b = cells.shape[1]
+    lead = 1 if reward_timing == "next" else 0
+    if reward_timing not in ("next", "current"):
+        raise ValueError(f"reward timing must be 'next' or 'current', got {reward_timing!r}")
+    if n_step is None or n_step + lead > b:
+        raise ValueError(f"on-policy records hold {b} branch windows: n_step must be at most {b - lead} with "
+                         f"reward_timing {reward_timing!r}, got {n_step}")
+    rtg = cells[:, lead:lead + n_step].sum(axis=1)
+    if progress_per_m:
+        d = np.linalg.norm(np.asarray(rec.meta["goal_ned_m"], dtype=float) - np.asarray(rec.branch_pos), axis=2)
+        rtg = rtg + progress_per_m * (d[:, 0] - d[:, n_step])
+    return rtg
+
+
 def label_mask(stamp_s: np.ndarray, perturbed: np.ndarray | None, action: np.ndarray, horizon_s: float,
                action_label: str) -> np.ndarray:
     """(T,) which steps carry an expert label. ``executed``: none of the plans flown over the step's horizon
@@ -118,7 +137,8 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     if action_label not in ("executed", "plan"):
         raise ValueError(f"action_label must be 'executed' or 'plan', got {action_label!r}")
     manifest = load_manifest(root)
-    files = [e for e in manifest["files"] if e["outcome"] in outcomes]
+    # An on-policy record is trained on whatever its DT flight did: its labels are the expert branches'.
+    files = [e for e in manifest["files"] if e["outcome"] in outcomes or e.get("on_policy")]
     if not files:
         raise ValueError(f"{root}: the manifest lists no trajectories with outcome in {list(outcomes)}")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj",
@@ -129,7 +149,8 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     t = 0
     for entry in files:
         rec = decode(root / entry["file"])
-        n = kept_steps(rec.stamp_s, entry["outcome"], collision_cut_s)
+        on_policy = rec.branch_cells is not None
+        n = rec.steps if on_policy else kept_steps(rec.stamp_s, entry["outcome"], collision_cut_s)
         if entry["outcome"] != "goal" and n < min_steps:
             continue
         rec = rec.head(n)
@@ -144,9 +165,13 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
         ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon, action_label)
         parts["action"].append(np.where(ok[:, None], action, 0.0))
         parts["ok"].append(ok)
-        rewards = trajectory_rewards(rec, reward_timing, progress_per_m)
-        parts["reward"].append(rewards)
-        parts["rtg"].append(n_step_rtg(rewards, n_step))
+        if on_policy:
+            parts["rtg"].append(branch_rtg(rec, n_step, reward_timing, progress_per_m))
+            parts["reward"].append(rec.branch_cells[:, 1 if reward_timing == "next" else 0].astype(float))
+        else:
+            rewards = trajectory_rewards(rec, reward_timing, progress_per_m)
+            parts["reward"].append(rewards)
+            parts["rtg"].append(n_step_rtg(rewards, n_step))
         parts["start"].append(np.full(n, offset))
         parts["traj"].append(np.full(n, t))
         keys.append(f"{rec.meta['suite']}-{rec.meta['world_seed']}")
@@ -159,6 +184,38 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     return StepData(cat["bits"], cat["target"].astype(np.float32), cat["action"].astype(np.float32),
                     cat["reward"].astype(np.float32), cat["rtg"].astype(np.float32), cat["start"], cat["traj"],
                     keys, experts, shape, manifest["digest"], horizon, cat["ok"])
+
+
+def load_many(roots: Path | list[Path], *args: Any, **kwargs: Any) -> StepData:
+    """:func:`load_steps` over several data directories (e.g. expert flights and on-policy relabellings), one
+    after the other; the digest of one directory is its own, of several the SHA-256 over theirs in order."""
+    roots = [Path(r) for r in (roots if isinstance(roots, list) else [roots])]
+    if len(roots) == 1:
+        return load_steps(roots[0], *args, **kwargs)
+    parts = [load_steps(r, *args, **kwargs) for r in roots]
+    shapes = {p.obs_shape for p in parts}
+    horizons = {p.horizon_s for p in parts}
+    if len(shapes) > 1 or len(horizons) > 1:
+        raise ValueError(f"{', '.join(map(str, roots))}: the directories differ in window shape or action horizon "
+                         f"({sorted(shapes)}, {sorted(horizons)})")
+    steps = np.cumsum([0] + [p.n_steps for p in parts[:-1]])
+    trajs = np.cumsum([0] + [len(p.expert) for p in parts[:-1]])
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    return StepData(cat("maps_bits"), cat("target"), cat("action"), cat("reward"), cat("rtg_raw"),
+                    np.concatenate([p.traj_start + o for p, o in zip(parts, steps)]),
+                    np.concatenate([p.traj_of_step + o for p, o in zip(parts, trajs)]),
+                    [k for p in parts for k in p.world_key], [e for p in parts for e in p.expert], parts[0].obs_shape,
+                    hashlib.sha256("".join(p.digest for p in parts).encode()).hexdigest(), parts[0].horizon_s,
+                    np.concatenate([p.labelled(np.arange(p.n_steps)) for p in parts]))
+
+
+def map_res_m(roots: Path | list[Path]) -> float:
+    """The window resolution (m) the data directories were collected at (they must agree)."""
+    roots = roots if isinstance(roots, list) else [roots]
+    res = {float(load_manifest(r)["settings"]["sim"]["observation"]["res_m"]) for r in roots}
+    if len(res) > 1:
+        raise ValueError(f"{', '.join(map(str, roots))}: the map resolutions differ ({sorted(res)})")
+    return res.pop()
 
 
 def split_by_world(data: StepData, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
