@@ -89,9 +89,8 @@ def branch_rtg(rec, n_step: int | None, reward_timing: str, progress_per_m: floa
     lead = 1 if reward_timing == "next" else 0
     if reward_timing not in ("next", "current"):
         raise ValueError(f"reward timing must be 'next' or 'current', got {reward_timing!r}")
-    if n_step is None or n_step + lead > b:
-        raise ValueError(f"on-policy records hold {b} branch windows: n_step must be at most {b - lead} with "
-                         f"reward_timing {reward_timing!r}, got {n_step}")
+    if n_step is None or n_step > b - 1:  # n steps of progress need the branch's positions 0..n
+        raise ValueError(f"on-policy records hold {b} branch windows: n_step must be at most {b - 1}, got {n_step}")
     rtg = cells[:, lead:lead + n_step].sum(axis=1)
     if progress_per_m:
         d = np.linalg.norm(np.asarray(rec.meta["goal_ned_m"], dtype=float) - np.asarray(rec.branch_pos), axis=2)

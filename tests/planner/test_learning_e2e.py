@@ -508,3 +508,42 @@ def test_fine_tune_on_another_reward_refits_the_rtg_units(model):
     assert card["rtg_norm"] > src["rtg_norm"] and card["rtg_range"][1] > src["rtg_range"][1]
     assert card["rtg_default"] != src["rtg_default"]  # the source's knob is in other units
     assert card["target_norm"] == src["target_norm"]
+
+
+def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_data(model, capsys):
+    from planner.train_data import load_many, load_steps
+
+    root, data, out = model
+    onp = root / "on_policy"
+    sim = root / "on_policy_sim.yaml"
+    sim.write_text("episode: {time_limit_s: 4.0}\n")
+    args = ["collect", "--suite", "random", "--trajectories", "2", "--out", str(onp), "--workers", "1", "--sensing",
+            "oracle", "--seed", "600000", "--config", str(root / "collect.yaml"), "--sim-config", str(sim),
+            "--on-policy", str(out), "--on-policy-rtg", "5,6", "--no-progress"]
+    assert main(args) == 0
+    capsys.readouterr()
+    manifest = load_manifest(onp)
+    assert manifest["trajectories"] == 2 and all(f["on_policy"] for f in manifest["files"])
+    assert manifest["settings"]["on_policy"]["onnx_sha256"] == load_card(out)["onnx_sha256"]
+    for f in trajectory_files(onp):
+        rec = decode(f)
+        assert 5.0 <= rec.meta["on_policy"]["rtg"] <= 6.0
+        assert rec.steps == 8 and rec.meta["outcome"] == "timeout"  # 4 s at 2 Hz: kept although it timed out
+        assert rec.branch_cells.shape == (8, 4) and rec.branch_pos.shape == (8, 4, 3)
+        assert np.array_equal(rec.branch_cells[:, 0], rec.reward)
+        assert rec.meta["on_policy"]["labelled_steps"] == int(np.isfinite(rec.action).all(axis=1).sum())
+    one, two = load_steps(data, 2), load_steps(onp, 2)
+    both = load_many([data, onp], 2)
+    assert both.n_steps == one.n_steps + two.n_steps and both.expert == one.expert + two.expert
+    assert np.array_equal(both.traj_start[one.n_steps:], two.traj_start + one.n_steps)
+    assert both.digest not in (one.digest, two.digest) and load_many(data, 2).digest == one.digest
+    tuned = root / "tuned"
+    assert main(["train", "--data", str(data), "--data", str(onp), "--out", str(tuned), "--config",
+                 str(root / "train.yaml"), "--init-from", str(out), "--no-progress"]) == 0
+    assert load_card(tuned)["data_digest"] == both.digest
+    capsys.readouterr()
+    # Another model does not resume this collection; a missing one is named.
+    assert main([*args[:-5], "--on-policy", str(tuned), "--on-policy-rtg", "5,6", "--no-progress"]) == 2
+    assert "other settings (on_policy differ)" in capsys.readouterr().err
+    assert main([*args[:-5], "--on-policy", str(root / "nothing"), "--no-progress"]) == 2
+    assert "--on-policy" in capsys.readouterr().err
