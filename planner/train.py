@@ -75,9 +75,10 @@ class TrainConfig:
     """N of the N-step RTG; null = whole-episode return-to-go (the ablation's 'w/o N-step')."""
     val_fraction: float = field(default=0.15, metadata={"min": 0.0, "max": 0.9})
     outcomes: tuple[str, ...] = ("goal",)
-    """Expert flights trained on, by outcome. A timed-out flight is not expert behaviour; with ``collision``
-    listed, a collided one is trained on up to ``collision_cut_s`` before the collision (D24: tried, the model
-    flew no better on dev worlds, so the default keeps goal flights only, as the shipped model was trained)."""
+    """Expert flights trained on, by outcome (a timed-out one is not expert behaviour). With ``collision``, a collided
+    one up to ``collision_cut_s`` before it (D24: no better on dev worlds; the shipped model: goal flights only)."""
+    on_policy_outcomes: tuple[str, ...] = ("goal", "timeout", "collision")
+    """On-policy records (D43) trained on, by their DT flight's outcome (every step's label is an expert branch's)."""
     collision_cut_s: float = field(default=4.0, metadata={"min": 0.0})
     """A collided flight's last this-many seconds are left out: the steps that led into the collision (with
     the 2 s action horizon, their labels end 2 s before it). Most collisions in the detour data came 1–1.5 s
@@ -115,8 +116,7 @@ class TrainConfig:
 
 
 def _save(path: Path, obj: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
+    torch.save(obj, tmp := path.with_name(path.name + ".tmp"))
     tmp.replace(path)
 
 
@@ -356,8 +356,8 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     t0 = time.perf_counter()
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
-    data = load_many(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label,
-                      cfg.collision_cut_s, progress_per_m=cfg.reward_progress_per_m)
+    data = load_many(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label, cfg.collision_cut_s,
+                     progress_per_m=cfg.reward_progress_per_m, on_policy_outcomes=cfg.on_policy_outcomes)
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")

@@ -126,18 +126,20 @@ def kept_steps(stamp_s: np.ndarray, outcome: str, collision_cut_s: float) -> int
 
 def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",),
                reward_timing: str = "next", action_label: str = "executed", collision_cut_s: float = 4.0,
-               min_steps: int = 4, progress_per_m: float = 0.0) -> StepData:
+               min_steps: int = 4, progress_per_m: float = 0.0,
+               on_policy_outcomes: tuple[str, ...] = ("goal", "timeout", "collision")) -> StepData:
     """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (a flight that
     timed out is not expert behaviour; one that collided is trained on up to ``collision_cut_s`` before its
     collision, see :func:`kept_steps`, if ``min_steps`` remain); ``n_step`` None = whole-episode RTG;
     ``action_label`` ``executed`` (the fit to the executed reference) or ``plan`` (the fit to the expert's own
     plan); ``progress_per_m`` adds that many reward cells per metre each step brings the drone nearer the goal
-    (:func:`planner.reward.progress_m`, D38)."""
+    (:func:`planner.reward.progress_m`, D38). On-policy records (``planner/onpolicy.py``) are read whole where their
+    DT flight's outcome is in ``on_policy_outcomes``: each step's label is an expert branch's, whatever the DT did."""
     if action_label not in ("executed", "plan"):
         raise ValueError(f"action_label must be 'executed' or 'plan', got {action_label!r}")
     manifest = load_manifest(root)
-    # An on-policy record is trained on whatever its DT flight did: its labels are the expert branches'.
-    files = [e for e in manifest["files"] if e["outcome"] in outcomes or e.get("on_policy")]
+    files = [e for e in manifest["files"]
+             if e["outcome"] in (on_policy_outcomes if e.get("on_policy") else outcomes)]
     if not files:
         raise ValueError(f"{root}: the manifest lists no trajectories with outcome in {list(outcomes)}")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj",

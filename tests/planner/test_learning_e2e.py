@@ -537,6 +537,8 @@ def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_dat
     assert both.n_steps == one.n_steps + two.n_steps and both.expert == one.expert + two.expert
     assert np.array_equal(both.traj_start[one.n_steps:], two.traj_start + one.n_steps)
     assert both.digest not in (one.digest, two.digest) and load_many(data, 2).digest == one.digest
+    with pytest.raises(ValueError, match="no trajectories"):  # its DT flights timed out
+        load_steps(onp, 2, on_policy_outcomes=("goal",))
     tuned = root / "tuned"
     assert main(["train", "--data", str(data), "--data", str(onp), "--out", str(tuned), "--config",
                  str(root / "train.yaml"), "--init-from", str(out), "--no-progress"]) == 0
