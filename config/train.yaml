@@ -9,7 +9,10 @@ n_step: 2                   # N-step RTG (the paper's N = 2); null = whole-episo
 val_fraction: 0.15          # fraction of worlds held out for validation
 outcomes: [goal]            # train on the flights that reached the goal; with collision listed, also on collided
 collision_cut_s: 4.0        #   ones up to this long before the collision (docs/decisions.md D24)
-on_policy_outcomes: [goal, timeout, collision]  # on-policy records (collect --on-policy, D43), by the DT flight's outcome
+on_policy:                  # on-policy records (collect --on-policy, D43): which train, by the DT flight's outcome,
+  outcomes: [goal, timeout, collision]
+  stall_m: 0.0              #   and no label where the DT moved less than this over the last stall_s (0: off)
+  stall_s: 2.0
 action_label: executed      # fitted to the executed reference; "plan": to the expert's own plan (docs/decisions.md D21)
 reward_timing: next         # r_t counts the window a_t leads to (the MDP r(s_t, a_t)); "current": its own window
 context_actions: false      # action tokens carry zeros: with past actions shown the DT copied them (docs/decisions.md D15)

@@ -25,6 +25,7 @@ from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder
 from planner.dt_objective import chosen_action, dt_loss, init_dt_from
 from planner.train_data import (
     Normalization,
+    OnPolicyTrainConfig,
     StepData,
     fit_normalization,
     fit_rtg_norm,
@@ -77,8 +78,7 @@ class TrainConfig:
     outcomes: tuple[str, ...] = ("goal",)
     """Expert flights trained on, by outcome (a timed-out one is not expert behaviour). With ``collision``, a collided
     one up to ``collision_cut_s`` before it (D24: no better on dev worlds; the shipped model: goal flights only)."""
-    on_policy_outcomes: tuple[str, ...] = ("goal", "timeout", "collision")
-    """On-policy records (D43) trained on, by their DT flight's outcome (every step's label is an expert branch's)."""
+    on_policy: OnPolicyTrainConfig = field(default_factory=OnPolicyTrainConfig)  # collect --on-policy's records
     collision_cut_s: float = field(default=4.0, metadata={"min": 0.0})
     """A collided flight's last this-many seconds are left out: the steps that led into the collision (with
     the 2 s action horizon, their labels end 2 s before it). Most collisions in the detour data came 1–1.5 s
@@ -357,7 +357,7 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
     data = load_many(data_dir, cfg.n_step, cfg.outcomes, cfg.reward_timing, cfg.action_label, cfg.collision_cut_s,
-                     progress_per_m=cfg.reward_progress_per_m, on_policy_outcomes=cfg.on_policy_outcomes)
+                     progress_per_m=cfg.reward_progress_per_m, on_policy=cfg.on_policy)
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")

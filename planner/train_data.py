@@ -6,7 +6,7 @@ NumPy only; the torch training loop (``planner/train.py``) draws its batches fro
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +80,31 @@ def trajectory_rewards(rec, reward_timing: str, progress_per_m: float = 0.0) -> 
     return rewards
 
 
+@dataclass(frozen=True)
+class OnPolicyTrainConfig:
+    """How on-policy records (``flightstack collect --on-policy``, D43) train."""
+
+    outcomes: tuple[str, ...] = ("goal", "timeout", "collision")
+    """Records trained on, by their DT flight's outcome (each step's label is an expert branch's, whatever the DT
+    did)."""
+    stall_m: float = field(default=0.0, metadata={"min": 0.0})
+    """No label where the DT's reference had moved less than this over the last ``stall_s`` (the expert's branch
+    from a stall starts from rest and teaches a crawl, D43); 0: every step keeps its label."""
+    stall_s: float = field(default=2.0, metadata={"min": 0.5})
+
+
+def stalled(stamp_s: np.ndarray, pos_ned_m: np.ndarray, stall_m: float, stall_s: float) -> np.ndarray:
+    """(T,) steps whose reference moved less than ``stall_m`` over the ``stall_s`` before them (steps earlier
+    than ``stall_s`` into the flight never count as stalled: the vehicle starts from rest)."""
+    t = np.asarray(stamp_s, dtype=float)
+    p = np.asarray(pos_ned_m, dtype=float)
+    if stall_m <= 0 or len(t) == 0:
+        return np.zeros(len(t), bool)
+    back = np.searchsorted(t, t - stall_s + 1e-6)  # first step within stall_s before each
+    moved = np.linalg.norm(p - p[np.maximum(back - 1, 0)], axis=1)
+    return (t - t[0] >= stall_s - 1e-6) & (moved < stall_m)
+
+
 def branch_rtg(rec, n_step: int | None, reward_timing: str, progress_per_m: float = 0.0) -> np.ndarray:
     """(T,) the N-step return of an on-policy record's steps (``planner/onpolicy.py``): the same sum as
     :func:`trajectory_rewards` and :func:`planner.reward.n_step_rtg` make along an expert flight, taken along the
@@ -127,19 +152,20 @@ def kept_steps(stamp_s: np.ndarray, outcome: str, collision_cut_s: float) -> int
 def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goal",),
                reward_timing: str = "next", action_label: str = "executed", collision_cut_s: float = 4.0,
                min_steps: int = 4, progress_per_m: float = 0.0,
-               on_policy_outcomes: tuple[str, ...] = ("goal", "timeout", "collision")) -> StepData:
+               on_policy: OnPolicyTrainConfig | None = None) -> StepData:
     """Read the trajectories listed in ``root/manifest.json`` whose outcome is in ``outcomes`` (a flight that
     timed out is not expert behaviour; one that collided is trained on up to ``collision_cut_s`` before its
     collision, see :func:`kept_steps`, if ``min_steps`` remain); ``n_step`` None = whole-episode RTG;
     ``action_label`` ``executed`` (the fit to the executed reference) or ``plan`` (the fit to the expert's own
     plan); ``progress_per_m`` adds that many reward cells per metre each step brings the drone nearer the goal
     (:func:`planner.reward.progress_m`, D38). On-policy records (``planner/onpolicy.py``) are read whole where their
-    DT flight's outcome is in ``on_policy_outcomes``: each step's label is an expert branch's, whatever the DT did."""
+    DT flight's outcome is in ``on_policy.outcomes``, without labels where the DT had stalled (``stall_m``)."""
+    on_policy = on_policy or OnPolicyTrainConfig()
     if action_label not in ("executed", "plan"):
         raise ValueError(f"action_label must be 'executed' or 'plan', got {action_label!r}")
     manifest = load_manifest(root)
     files = [e for e in manifest["files"]
-             if e["outcome"] in (on_policy_outcomes if e.get("on_policy") else outcomes)]
+             if e["outcome"] in (on_policy.outcomes if e.get("on_policy") else outcomes)]
     if not files:
         raise ValueError(f"{root}: the manifest lists no trajectories with outcome in {list(outcomes)}")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj",
@@ -150,8 +176,8 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     t = 0
     for entry in files:
         rec = decode(root / entry["file"])
-        on_policy = rec.branch_cells is not None
-        n = rec.steps if on_policy else kept_steps(rec.stamp_s, entry["outcome"], collision_cut_s)
+        relabelled = rec.branch_cells is not None
+        n = rec.steps if relabelled else kept_steps(rec.stamp_s, entry["outcome"], collision_cut_s)
         if entry["outcome"] != "goal" and n < min_steps:
             continue
         rec = rec.head(n)
@@ -164,9 +190,11 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
                              "recollect, or train with action_label: executed")
         action = np.asarray(rec.plan_action if action_label == "plan" else rec.action, dtype=np.float32)
         ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon, action_label)
+        if relabelled:
+            ok &= ~stalled(rec.stamp_s, rec.pos_ned_m, on_policy.stall_m, on_policy.stall_s)
         parts["action"].append(np.where(ok[:, None], action, 0.0))
         parts["ok"].append(ok)
-        if on_policy:
+        if relabelled:
             parts["rtg"].append(branch_rtg(rec, n_step, reward_timing, progress_per_m))
             parts["reward"].append(rec.branch_cells[:, 1 if reward_timing == "next" else 0].astype(float))
         else:

@@ -511,7 +511,7 @@ def test_fine_tune_on_another_reward_refits_the_rtg_units(model):
 
 
 def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_data(model, capsys):
-    from planner.train_data import load_many, load_steps
+    from planner.train_data import OnPolicyTrainConfig, load_many, load_steps
 
     root, data, out = model
     onp = root / "on_policy"
@@ -538,7 +538,7 @@ def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_dat
     assert np.array_equal(both.traj_start[one.n_steps:], two.traj_start + one.n_steps)
     assert both.digest not in (one.digest, two.digest) and load_many(data, 2).digest == one.digest
     with pytest.raises(ValueError, match="no trajectories"):  # its DT flights timed out
-        load_steps(onp, 2, on_policy_outcomes=("goal",))
+        load_steps(onp, 2, on_policy=OnPolicyTrainConfig(outcomes=("goal",)))
     tuned = root / "tuned"
     assert main(["train", "--data", str(data), "--data", str(onp), "--out", str(tuned), "--config",
                  str(root / "train.yaml"), "--init-from", str(out), "--no-progress"]) == 0

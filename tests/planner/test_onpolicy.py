@@ -10,7 +10,7 @@ from planner.observation import ObservationConfig
 from planner.onpolicy import branch_label, fly_relabelled
 from planner.reward import n_step_rtg
 from planner.rollout import EpisodeConfig, Flight
-from planner.train_data import branch_rtg, trajectory_rewards
+from planner.train_data import branch_rtg, stalled, trajectory_rewards
 from sim.camera_sensing import CameraSensing
 from sim.dynamics import DynamicsConfig
 from sim.oracle import OracleSensing
@@ -141,3 +141,15 @@ def test_branch_rtg_is_the_n_step_return_when_the_branch_is_the_flight():
         branch_rtg(rec, 4, "current")
     with pytest.raises(ValueError, match="at most 3"):
         branch_rtg(rec, None, "next")
+
+
+def test_a_step_after_two_seconds_of_standing_still_counts_as_stalled():
+    t = np.arange(12) * 0.5
+    x = np.array([0.0, 0.0, 0.1, 0.3, 0.6, 1.0, 1.0, 1.0, 1.0, 1.05, 1.1, 1.5])
+    pos = np.stack([x, np.zeros(12), np.full(12, -1.5)], axis=1)
+    got = stalled(t, pos, 0.2, 2.0)
+    # Steps 0-3 lie within 2 s of the start; from step 4 on, a step is stalled if it is < 0.2 m from 4 steps back.
+    moved = np.array([abs(x[i] - x[max(i - 4, 0)]) for i in range(12)])
+    assert np.array_equal(got, (t >= 2.0) & (moved < 0.2))
+    assert got.tolist() == [False] * 9 + [True, True, False]
+    assert not stalled(t, pos, 0.0, 2.0).any()
