@@ -48,6 +48,25 @@ class CollectError(Exception):
     """The data directory or the cluster cannot be used; the message says what to do."""
 
 
+def job_world(job: TrajectoryJob, sim: SimConfig, cfg: CollectConfig) -> tuple[Any, np.ndarray, np.ndarray]:
+    """(world, start, goal) of trajectory ``job``: its generated world with the drawn start and goal."""
+    from sim.world import World
+    from sim.worlds import make_world
+
+    spec = make_world(job.suite, job.world_seed, sim.worlds)
+    start, goal = draw_endpoints(World(spec), job, cfg, sim.worlds.layout)
+    return World(dataclasses.replace(spec, start_ned_m=tuple(start), goal_ned_m=tuple(goal))), start, goal
+
+
+def job_meta(job: TrajectoryJob, sim: SimConfig, cfg: CollectConfig, start: np.ndarray, goal: np.ndarray,
+             log: Any, style: dict[str, float]) -> dict[str, Any]:
+    """The record's ``meta``: what the trajectory was and how its flight ended."""
+    return {"index": job.index, "suite": job.suite, "world_seed": job.world_seed, "expert": job.expert,
+            "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
+            "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
+            "horizon_s": cfg.horizon_s, "style": style}
+
+
 def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,
             on_policy: dict[str, Any] | None = None) -> tuple[str, bytes, dict]:
     """Fly one expert trajectory (or with ``on_policy``, one relabelled DT flight); returns (name, encoded
@@ -56,12 +75,8 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
     if on_policy is not None:
         return fly_on_policy_job(job, sim, pcfg, cfg, on_policy)
     from planner.rollout import fly
-    from sim.world import World
-    from sim.worlds import make_world
 
-    spec = make_world(job.suite, job.world_seed, sim.worlds)
-    start, goal = draw_endpoints(World(spec), job, cfg, sim.worlds.layout)
-    world = World(dataclasses.replace(spec, start_ned_m=tuple(start), goal_ned_m=tuple(goal)))
+    world, start, goal = job_world(job, sim, cfg)
     steps: list[Observation] = []
     flown: list[Trajectory | None] = []  # the plan flown from each step (expert's or detour), None: the fallback
 
@@ -78,10 +93,7 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
     maps = np.stack([o.o_map for o in steps])
     done = np.zeros(len(steps), bool)
     done[-1] = True
-    meta = {"index": job.index, "suite": job.suite, "world_seed": job.world_seed, "expert": job.expert,
-            "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
-            "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
-            "horizon_s": cfg.horizon_s, "style": style, "perturbed_steps": int(perturbed.sum())}
+    meta = {**job_meta(job, sim, cfg, start, goal, log, style), "perturbed_steps": int(perturbed.sum())}
     executed = fit_actions(steps, [Trajectory.hold(0.0, world.start), *(p for p in flown if p is not None)], cfg)
     plan_actions = fit_plan_actions(steps, planner.expert_plans, executed, cfg, perturbed)
     rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), executed,
@@ -104,13 +116,9 @@ def fly_on_policy_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, 
     import time
 
     from planner.onpolicy import fly_relabelled
-    from sim.world import World
-    from sim.worlds import make_world
 
     t0 = time.perf_counter()
-    spec = make_world(job.suite, job.world_seed, sim.worlds)
-    start, goal = draw_endpoints(World(spec), job, cfg, sim.worlds.layout)
-    world = World(dataclasses.replace(spec, start_ned_m=tuple(start), goal_ned_m=tuple(goal)))
+    world, start, goal = job_world(job, sim, cfg)
     sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
     style = draw_style(job, cfg)
     expert = make_planner(job.expert, styled(pcfg, job.expert, style))
@@ -123,10 +131,7 @@ def fly_on_policy_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, 
     done = np.zeros(len(steps), bool)
     done[-1] = True
     labelled = int(np.isfinite(run.action).all(axis=1).sum())
-    meta = {"index": job.index, "suite": job.suite, "world_seed": job.world_seed, "expert": job.expert,
-            "sensing": job.sensing, "start_ned_m": start.tolist(), "goal_ned_m": goal.tolist(),
-            "outcome": log.outcome, "flight_time_s": log.t[-1], "obs_shape": list(sim.observation.shape),
-            "horizon_s": cfg.horizon_s, "style": style,
+    meta = {**job_meta(job, sim, cfg, start, goal, log, style),
             "on_policy": {"model": str(on_policy["model"]), "rtg": rtg, "labelled_steps": labelled}}
     rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), run.action,
                            np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),

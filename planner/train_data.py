@@ -6,7 +6,7 @@ NumPy only; the torch training loop (``planner/train.py``) draws its batches fro
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +14,7 @@ import numpy as np
 
 from planner import quintic
 from planner.dataset import decode, load_manifest
+from planner.onpolicy_data import OnPolicyTrainConfig, branch_rtg, stalled
 from planner.reward import n_step_rtg, progress_m
 
 
@@ -78,49 +79,6 @@ def trajectory_rewards(rec, reward_timing: str, progress_per_m: float = 0.0) -> 
     if progress_per_m:
         rewards = rewards + progress_per_m * progress_m(rec.pos_ned_m, rec.meta["goal_ned_m"])
     return rewards
-
-
-@dataclass(frozen=True)
-class OnPolicyTrainConfig:
-    """How on-policy records (``flightstack collect --on-policy``, D43) train."""
-
-    outcomes: tuple[str, ...] = ("goal", "timeout", "collision")
-    """Records trained on, by their DT flight's outcome (each step's label is an expert branch's, whatever the DT
-    did)."""
-    stall_m: float = field(default=0.0, metadata={"min": 0.0})
-    """No label where the DT's reference had moved less than this over the last ``stall_s`` (the expert's branch
-    from a stall starts from rest and teaches a crawl, D43); 0: every step keeps its label."""
-    stall_s: float = field(default=2.0, metadata={"min": 0.5})
-
-
-def stalled(stamp_s: np.ndarray, pos_ned_m: np.ndarray, stall_m: float, stall_s: float) -> np.ndarray:
-    """(T,) steps whose reference moved less than ``stall_m`` over the ``stall_s`` before them (steps earlier
-    than ``stall_s`` into the flight never count as stalled: the vehicle starts from rest)."""
-    t = np.asarray(stamp_s, dtype=float)
-    p = np.asarray(pos_ned_m, dtype=float)
-    if stall_m <= 0 or len(t) == 0:
-        return np.zeros(len(t), bool)
-    back = np.searchsorted(t, t - stall_s + 1e-6)  # first step within stall_s before each
-    moved = np.linalg.norm(p - p[np.maximum(back - 1, 0)], axis=1)
-    return (t - t[0] >= stall_s - 1e-6) & (moved < stall_m)
-
-
-def branch_rtg(rec, n_step: int | None, reward_timing: str, progress_per_m: float = 0.0) -> np.ndarray:
-    """(T,) the N-step return of an on-policy record's steps (``planner/onpolicy.py``): the same sum as
-    :func:`trajectory_rewards` and :func:`planner.reward.n_step_rtg` make along an expert flight, taken along the
-    expert branch that labels each step (its windows' cell counts, its progress to the goal)."""
-    cells = np.asarray(rec.branch_cells, dtype=float)
-    b = cells.shape[1]
-    lead = 1 if reward_timing == "next" else 0
-    if reward_timing not in ("next", "current"):
-        raise ValueError(f"reward timing must be 'next' or 'current', got {reward_timing!r}")
-    if n_step is None or n_step > b - 1:  # n steps of progress need the branch's positions 0..n
-        raise ValueError(f"on-policy records hold {b} branch windows: n_step must be at most {b - 1}, got {n_step}")
-    rtg = cells[:, lead:lead + n_step].sum(axis=1)
-    if progress_per_m:
-        d = np.linalg.norm(np.asarray(rec.meta["goal_ned_m"], dtype=float) - np.asarray(rec.branch_pos), axis=2)
-        rtg = rtg + progress_per_m * (d[:, 0] - d[:, n_step])
-    return rtg
 
 
 def label_mask(stamp_s: np.ndarray, perturbed: np.ndarray | None, action: np.ndarray, horizon_s: float,

@@ -8,9 +8,10 @@ from planner.collect import CollectConfig, fit_actions, straight_plan
 from planner.dataset import TrajectoryRecord
 from planner.observation import ObservationConfig
 from planner.onpolicy import branch_label, fly_relabelled
+from planner.onpolicy_data import branch_rtg, stalled
 from planner.reward import n_step_rtg
 from planner.rollout import EpisodeConfig, Flight
-from planner.train_data import branch_rtg, stalled, trajectory_rewards
+from planner.train_data import trajectory_rewards
 from sim.camera_sensing import CameraSensing
 from sim.dynamics import DynamicsConfig
 from sim.oracle import OracleSensing
