@@ -7,10 +7,12 @@ command resumes: trajectories already on disk are skipped. A different command o
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import os
 import sys
+import time
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -67,6 +69,17 @@ def job_meta(job: TrajectoryJob, sim: SimConfig, cfg: CollectConfig, start: np.n
             "horizon_s": cfg.horizon_s, "style": style}
 
 
+def step_record(meta: dict[str, Any], steps: list[Observation], action: np.ndarray, **extra: Any) -> TrajectoryRecord:
+    """The record of a flight's steps: their windows (bit-packed) and targets, ``action``, each window's reward
+    cells, the last step done, stamps and reference positions; ``extra`` per-step fields as they are."""
+    maps = np.stack([o.o_map for o in steps])
+    done = np.zeros(len(steps), bool)
+    done[-1] = True
+    return TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), action,
+                            np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
+                            np.stack([o.pos_ned_m for o in steps]), **extra)
+
+
 def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,
             on_policy: dict[str, Any] | None = None) -> tuple[str, bytes, dict]:
     """Fly one expert trajectory (or with ``on_policy``, one relabelled DT flight); returns (name, encoded
@@ -90,15 +103,10 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
                         perturb_rng(job), active=perturbs(job, cfg))
     log = fly(world, planner, sensing, sim.observation, sim.episode, sim.dynamics, seed=job.index, on_step=record)
     perturbed = np.array(planner.flags, bool)
-    maps = np.stack([o.o_map for o in steps])
-    done = np.zeros(len(steps), bool)
-    done[-1] = True
     meta = {**job_meta(job, sim, cfg, start, goal, log, style), "perturbed_steps": int(perturbed.sum())}
     executed = fit_actions(steps, [Trajectory.hold(0.0, world.start), *(p for p in flown if p is not None)], cfg)
     plan_actions = fit_plan_actions(steps, planner.expert_plans, executed, cfg, perturbed)
-    rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), executed,
-                           np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
-                           np.stack([o.pos_ned_m for o in steps]), plan_actions, perturbed)
+    rec = step_record(meta, steps, executed, plan_action=plan_actions, perturbed=perturbed)
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
                                    "wall_s": log.wall_s}
 
@@ -112,9 +120,6 @@ def fly_on_policy_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, 
                       on_policy: dict[str, Any]) -> tuple[str, bytes, dict]:
     """Fly the DT (``on_policy["model"]``, at a drawn RTG) and label each of its steps with a branch flown by
     the job's expert in its drawn style (``planner/onpolicy.py``)."""
-    import copy
-    import time
-
     from planner.onpolicy import fly_relabelled
 
     t0 = time.perf_counter()
@@ -126,17 +131,11 @@ def fly_on_policy_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, 
     dt = make_planner("dt", pcfg, on_policy["model"], rtg=rtg)
     run = fly_relabelled(world, dt, lambda: copy.deepcopy(expert), sensing, sim.observation, sim.episode,
                          sim.dynamics, cfg, int(on_policy["branch_steps"]), seed=job.index)
-    log, steps = run.log, run.steps
-    maps = np.stack([o.o_map for o in steps])
-    done = np.zeros(len(steps), bool)
-    done[-1] = True
+    log = run.log
     labelled = int(np.isfinite(run.action).all(axis=1).sum())
     meta = {**job_meta(job, sim, cfg, start, goal, log, style),
             "on_policy": {"model": str(on_policy["model"]), "rtg": rtg, "labelled_steps": labelled}}
-    rec = TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), run.action,
-                           np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
-                           np.stack([o.pos_ned_m for o in steps]), branch_cells=run.branch_cells,
-                           branch_pos=run.branch_pos)
+    rec = step_record(meta, run.steps, run.action, branch_cells=run.branch_cells, branch_pos=run.branch_pos)
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
                                    "wall_s": round(time.perf_counter() - t0, 2)}
 
@@ -207,7 +206,7 @@ def collect(n: int, suites: list[str], out: Path, seed: int, sensing: str, worke
             sim: SimConfig, pcfg: PlannersConfig, ray_address: str | None = None,
             progress: bool = True, on_policy: dict[str, Any] | None = None) -> dict[str, Any]:
     """Collect ``n`` trajectories into ``out`` (resuming), then write the manifest. ``on_policy``
-    (``{"model", "model_sha256", "rtg": [lo, hi], "branch_steps"}``): relabelled DT flights instead."""
+    (``{"model", "onnx_sha256", "rtg": [lo, hi], "branch_steps"}``): relabelled DT flights instead."""
     settings = _settings(suites, seed, sensing, cfg, sim, pcfg, on_policy)
     prepare(out, settings)
     jobs = plan_jobs(n, suites, seed, sensing, cfg)

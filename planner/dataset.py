@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from planner.onpolicy_data import branch_rtg
 from planner.reward import n_step_rtg
 
 FORMAT_VERSION = 1
@@ -143,7 +144,7 @@ def build_manifest(root: Path, settings: dict[str, Any], n_step: int = 2) -> dic
         own = rec.reward if rec.branch_cells is None else rec.branch_cells[:, 0]  # on-policy: the expert's branch
         rewards.setdefault(expert, []).append(own)
         rtgs.setdefault(expert, []).append(n_step_rtg(rec.reward, n_step) if rec.branch_cells is None
-                                           else rec.branch_cells[:, :n_step].sum(axis=1))
+                                           else branch_rtg(rec, n_step, "current"))
         p = per.setdefault(expert, {"trajectories": 0, "steps": 0, "successes": 0, "collisions": 0,
                                     "with_detours": 0, "detour_steps": 0, "collisions_with_detours": 0})
         detours = int(rec.meta.get("perturbed_steps", 0))

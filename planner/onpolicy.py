@@ -54,8 +54,11 @@ def branch_label(flight: Flight, expert: Planner, cfg: CollectConfig, branch_ste
     expert.reset(flight.goal)
     obs_seen: list[Observation] = []
     plans: list[Trajectory] = [flight.traj]
+    planned_first: list[bool] = []  # whether the expert planned at the branch's first step
 
     def hook(obs: Observation, new: Trajectory | None, _state: object) -> None:
+        if not obs_seen:
+            planned_first.append(new is not None)
         obs_seen.append(obs)
         if new is not None:
             plans.append(new)
@@ -67,8 +70,7 @@ def branch_label(flight: Flight, expert: Planner, cfg: CollectConfig, branch_ste
     pos = [o.pos_ned_m for o in obs_seen]
     cells += cells[-1:] * (branch_steps - len(cells))
     pos += pos[-1:] * (branch_steps - len(pos))
-    first = obs_seen[0].stamp_s if obs_seen else None
-    if flight.log.outcome == "collision" or first is None or not any(p.stamp_s == first for p in plans[1:]):
+    if flight.log.outcome == "collision" or not planned_first or not planned_first[0]:
         # No label where the branch collided, or where the expert made no plan at the step itself: the fit
         # would learn the DT's own plan (or the fallback's), which went on flying.
         label = np.full(9, np.nan)

@@ -37,11 +37,11 @@ def branch_rtg(rec, n_step: int | None, reward_timing: str, progress_per_m: floa
     """(T,) the N-step return of an on-policy record's steps (``planner/onpolicy.py``): the same sum as
     :func:`trajectory_rewards` and :func:`planner.reward.n_step_rtg` make along an expert flight, taken along the
     expert branch that labels each step (its windows' cell counts, its progress to the goal)."""
+    if reward_timing not in ("next", "current"):
+        raise ValueError(f"reward timing must be 'next' or 'current', got {reward_timing!r}")
     cells = np.asarray(rec.branch_cells, dtype=float)
     b = cells.shape[1]
     lead = 1 if reward_timing == "next" else 0
-    if reward_timing not in ("next", "current"):
-        raise ValueError(f"reward timing must be 'next' or 'current', got {reward_timing!r}")
     if n_step is None or n_step > b - 1:  # n steps of progress need the branch's positions 0..n
         raise ValueError(f"on-policy records hold {b} branch windows: n_step must be at most {b - 1}, got {n_step}")
     rtg = cells[:, lead:lead + n_step].sum(axis=1)
