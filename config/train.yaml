@@ -13,6 +13,8 @@ on_policy:                  # on-policy records (collect --on-policy, D43): whic
   outcomes: [goal, timeout, collision]
   stall_m: 0.0              #   and no label where the DT moved less than this over the last stall_s (0: off)
   stall_s: 2.0
+  wait_m: 0.0               #   and no label where the expert's branch moved less than this in its first plan period
+  go_m: 0.2                 #   and at least go_m over the branch (a wait the DT turns into a hover, D44; 0: off)
 action_label: executed      # fitted to the executed reference; "plan": to the expert's own plan (docs/decisions.md D21)
 reward_timing: next         # r_t counts the window a_t leads to (the MDP r(s_t, a_t)); "current": its own window
 context_actions: false      # action tokens carry zeros: with past actions shown the DT copied them (docs/decisions.md D15)

@@ -19,6 +19,22 @@ class OnPolicyTrainConfig:
     """No label where the DT's reference had moved less than this over the last ``stall_s`` (the expert's branch
     from a stall starts from rest and teaches a crawl, D43); 0: every step keeps its label."""
     stall_s: float = field(default=2.0, metadata={"min": 0.5})
+    wait_m: float = field(default=0.0, metadata={"min": 0.0})
+    """No label where the expert's branch moved less than this in its first plan period but at least ``go_m`` over
+    the branch: EGO- and ViGO-style start from rest slowly, and a DT that flies only the first period of each
+    plan turns that wait into a hover (D44); 0: every step keeps its label."""
+    go_m: float = field(default=0.2, metadata={"min": 0.0})
+
+
+def waits(branch_pos: np.ndarray, wait_m: float, go_m: float) -> np.ndarray:
+    """(T,) steps whose expert branch (positions (T, B, 3), one per plan period) waited and then went: moved less
+    than ``wait_m`` horizontally from its first position to its second and at least ``go_m`` to its last."""
+    p = np.asarray(branch_pos, dtype=float)[:, :, :2]
+    if wait_m <= 0 or len(p) == 0:
+        return np.zeros(len(p), bool)
+    first = np.linalg.norm(p[:, 1] - p[:, 0], axis=1)
+    whole = np.linalg.norm(p[:, -1] - p[:, 0], axis=1)
+    return (first < wait_m) & (whole >= go_m)
 
 
 def stalled(stamp_s: np.ndarray, pos_ned_m: np.ndarray, stall_m: float, stall_s: float) -> np.ndarray:

@@ -14,7 +14,7 @@ import numpy as np
 
 from planner import quintic
 from planner.dataset import decode, load_manifest
-from planner.onpolicy_data import OnPolicyTrainConfig, branch_rtg, stalled
+from planner.onpolicy_data import OnPolicyTrainConfig, branch_rtg, stalled, waits
 from planner.reward import n_step_rtg, progress_m
 
 
@@ -117,7 +117,8 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     ``action_label`` ``executed`` (the fit to the executed reference) or ``plan`` (the fit to the expert's own
     plan); ``progress_per_m`` adds that many reward cells per metre each step brings the drone nearer the goal
     (:func:`planner.reward.progress_m`, D38). On-policy records (``planner/onpolicy.py``) are read whole where their
-    DT flight's outcome is in ``on_policy.outcomes``, without labels where the DT had stalled (``stall_m``)."""
+    DT flight's outcome is in ``on_policy.outcomes``, without labels where the DT had stalled (``stall_m``) or the
+    expert's branch waited and then went (``wait_m``)."""
     on_policy = on_policy or OnPolicyTrainConfig()
     if action_label not in ("executed", "plan"):
         raise ValueError(f"action_label must be 'executed' or 'plan', got {action_label!r}")
@@ -150,6 +151,7 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
         ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon, action_label)
         if relabelled:
             ok &= ~stalled(rec.stamp_s, rec.pos_ned_m, on_policy.stall_m, on_policy.stall_s)
+            ok &= ~waits(rec.branch_pos, on_policy.wait_m, on_policy.go_m)
         parts["action"].append(np.where(ok[:, None], action, 0.0))
         parts["ok"].append(ok)
         if relabelled:

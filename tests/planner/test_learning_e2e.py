@@ -511,6 +511,7 @@ def test_fine_tune_on_another_reward_refits_the_rtg_units(model):
 
 
 def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_data(model, capsys):
+    from planner.onpolicy_data import waits
     from planner.train_data import OnPolicyTrainConfig, load_many, load_steps
 
     root, data, out = model
@@ -537,6 +538,13 @@ def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_dat
     assert both.n_steps == one.n_steps + two.n_steps and both.expert == one.expert + two.expert
     assert np.array_equal(both.traj_start[one.n_steps:], two.traj_start + one.n_steps)
     assert both.digest not in (one.digest, two.digest) and load_many(data, 2).digest == one.digest
+    # A branch that waited and then went leaves its step unlabelled, and only that (wait_m, D44).
+    recs = [decode(f) for f in trajectory_files(onp)]
+    wait_m = float(np.median([np.linalg.norm(r.branch_pos[:, 1, :2] - r.branch_pos[:, 0, :2], axis=1) for r in recs]))
+    waited = load_steps(onp, 2, on_policy=OnPolicyTrainConfig(wait_m=wait_m, go_m=0.0))
+    flagged = np.concatenate([waits(r.branch_pos, wait_m, 0.0) for r in recs])
+    assert flagged.any() and not flagged.all()
+    assert np.array_equal(waited.label_ok, two.label_ok & ~flagged)
     with pytest.raises(ValueError, match="no trajectories"):  # its DT flights timed out
         load_steps(onp, 2, on_policy=OnPolicyTrainConfig(outcomes=("goal",)))
     tuned = root / "tuned"

@@ -8,7 +8,7 @@ from planner.collect import CollectConfig, fit_actions, straight_plan
 from planner.dataset import TrajectoryRecord
 from planner.observation import ObservationConfig
 from planner.onpolicy import branch_label, fly_relabelled
-from planner.onpolicy_data import branch_rtg, stalled
+from planner.onpolicy_data import branch_rtg, stalled, waits
 from planner.reward import n_step_rtg
 from planner.rollout import EpisodeConfig, Flight
 from planner.train_data import trajectory_rewards
@@ -154,3 +154,17 @@ def test_a_step_after_two_seconds_of_standing_still_counts_as_stalled():
     assert np.array_equal(got, (t >= 2.0) & (moved < 0.2))
     assert got.tolist() == [False] * 9 + [True, True, False]
     assert not stalled(t, pos, 0.0, 2.0).any()
+
+
+def test_a_branch_that_waits_and_then_goes_is_flagged_and_one_that_stops_or_flies_is_not():
+    def branch(*xs):  # horizontal x positions of one branch's four plan periods
+        return [[x, 0.0, -1.5] for x in xs]
+
+    pos = np.array([branch(0.0, 0.01, 0.1, 0.3),     # waits 0.01 m, then goes 0.3 m: flagged
+                    branch(0.0, 0.2, 0.5, 0.9),      # flies from the start
+                    branch(0.0, 0.01, 0.02, 0.03),   # stays: a stop is a label worth keeping
+                    branch(0.0, 0.049, 0.1, 0.2),    # at both bounds: flagged
+                    branch(0.0, 0.05, 0.2, 0.4)])    # first period exactly wait_m: not flagged
+    pos[1, :, 2] += np.array([0.0, -0.3, -0.6, -0.9])  # vertical motion does not count as going
+    assert waits(pos, 0.05, 0.2).tolist() == [True, False, False, True, False]
+    assert not waits(pos, 0.0, 0.2).any()
