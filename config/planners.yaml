@@ -56,3 +56,6 @@ dt:                         # the DT planner's runtime (the model itself is desc
                             #   down when that passes (D41; dev: halved the no-plan steps, not the time)
   check_struck: true        # the check, repairs and guide count occupied every cell that has held a camera
                             #   return, though rays cleared it since (D36); the DT still sees its usual map
+  stall_m: 0.0              # while the reference moved less than this over stall_s, condition the DT (whole context)
+  stall_s: 4.0              #   on stall_rtg (never above the RTG asked for) until it moves: an RTG the data never
+  stall_rtg: 2.0            #   earned from a stall made on-policy models hover (D44); 0 = off

@@ -89,8 +89,9 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row["progress"] = round(1.0 - float(np.linalg.norm(world.goal - np.asarray(log.pos[-1]))) / start_gap, 4)
     # Steps where the fallback flew (no_plan), that flew the DT's plan pushed out of the clearance floor
     # (repaired, D30) or its withheld plan slowed down (slowed, D41), whose local target was turned round a
-    # blocked straight way (guided, D35), or that flew a mode other than the DT's most likely (other_mode, D32).
-    for kind in ("no_plan", "repaired", "slowed", "guided", "other_mode"):
+    # blocked straight way (guided, D35), that flew a mode other than the DT's most likely (other_mode, D32), or
+    # whose RTG was lowered because the reference had stalled (stalled, D44).
+    for kind in ("no_plan", "repaired", "slowed", "guided", "other_mode", "stalled"):
         row[f"{kind}_steps"] = sum(1 for e in log.events if e["kind"] == kind)
         row[f"{kind}_frac"] = round(row[f"{kind}_steps"] / max(row["n_plans"], 1), 4)
     name = episode_name(job.suite, job.seed, job.label)

@@ -1,9 +1,11 @@
 """The onboard DT planner's settings (``planners.yaml`` section ``dt``): the plan check, the retries and the
-repair that stand between the learned model and the vehicle. Plain data; no onnxruntime here."""
+repair that stand between the learned model and the vehicle. Plain data and NumPy; no onnxruntime here."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -109,3 +111,33 @@ class DTRuntimeConfig:
     back; of those that pass the check, fly the one ending nearest the local target. The learned model is not
     exactly symmetric, so the copies differ, and where "straight on" is withheld one of them may go round
     (docs/decisions.md D23). Only rejected steps pay for it (up to 7 more encoder and DT runs)."""
+    stall_m: float = field(default=0.0, metadata={"min": 0.0})
+    """While the reference has moved less than this over the last ``stall_s`` (horizontally), the DT is conditioned
+    on ``stall_rtg`` (never above the RTG asked for), its whole context included, until it moves again. Where the
+    RTG asked for is more than the data ever earned from such a state, the model crawls: on-policy fine-tunes hovered
+    for minutes at RTG 9.5 on plans that pass every check, and at a low RTG the same model flies out
+    (docs/decisions.md D44). 0: off."""
+    stall_s: float = field(default=4.0, metadata={"min": 0.5})
+    stall_rtg: float = 2.0
+
+
+class StallWatch:
+    """Whether a reference position has moved less than ``stall_m`` (horizontally) over the last ``stall_s``
+    (``DTRuntimeConfig.stall_m``); never stalled before ``stall_s`` of history."""
+
+    def __init__(self, stall_m: float, stall_s: float):
+        self.stall_m, self.stall_s = stall_m, stall_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._hist: list[tuple[float, np.ndarray]] = []
+
+    def update(self, stamp_s: float, pos_ned_m: np.ndarray) -> bool:
+        if self.stall_m <= 0:
+            return False
+        pos = np.asarray(pos_ned_m, dtype=float)[:2]
+        self._hist.append((float(stamp_s), pos))
+        while len(self._hist) > 1 and self._hist[1][0] <= stamp_s - self.stall_s + 1e-9:
+            self._hist.pop(0)  # keep the newest entry at least stall_s old, and everything after it
+        t0, p0 = self._hist[0]
+        return stamp_s - t0 >= self.stall_s - 1e-9 and float(np.linalg.norm(pos - p0)) < self.stall_m

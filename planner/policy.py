@@ -20,7 +20,7 @@ import numpy as np
 from planner import quintic
 from planner.amend import SLOW_END_FRACTIONS, pushed_out, slowed
 from planner.card import ModelCard, load_card
-from planner.dt_runtime import DTRuntimeConfig
+from planner.dt_runtime import DTRuntimeConfig, StallWatch
 from planner.fallback import FallbackConfig, then_stop
 from planner.guide import guided_target
 from planner.localgrid import LocalGrid
@@ -79,6 +79,7 @@ class DTPlanner:
         self.last_withheld: Trajectory | None = None
         """The DT's own plan when the last plan() withheld it (the rollout turns toward it, ``look_at_withheld``)."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
+        self._stall = StallWatch(self.cfg.stall_m, self.cfg.stall_s)
         self.reset(np.zeros(3))
 
     # -- RTG ---------------------------------------------------------------------------------------------------
@@ -120,6 +121,9 @@ class DTPlanner:
         """Whether the last step's local target was turned round a blocked straight way (``guide_clearance_m``)."""
         self.last_mode = 0
         """Which of the DT's modes, by rank (0: its most likely), gave the last plan (``mode_min_prob``)."""
+        self.last_stalled = False
+        """Whether the last step was conditioned on ``stall_rtg`` because the reference had stalled (``stall_m``)."""
+        self._stall.reset()
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; an unchanged map (hovering, a stale camera) reuses the last latent."""
@@ -141,7 +145,11 @@ class DTPlanner:
         if self.planar:
             raw[2::3] = 0.0  # as in its data
         target = self.norm.target_in(raw)
-        rtg_in = float(self.norm.rtg_in(self.rtg))
+        stalled = self._stall.update(obs.stamp_s, obs.pos_ned_m)
+        rtg_in = float(self.norm.rtg_in(min(self.rtg, self.cfg.stall_rtg) if stalled else self.rtg))
+        if stalled != self.last_stalled:  # the whole context asks for the new RTG (D44)
+            self._ctx = deque(((rtg_in, *c[1:]) for c in self._ctx), maxlen=self.k)
+        self.last_stalled = stalled
         self._ctx.append((rtg_in, latent, target, np.zeros(9, np.float32), self._last_map, raw))
         self.last_mode, self.last_withheld = 0, None
         traj, self.last_reject = self._ask(obs)

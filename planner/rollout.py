@@ -146,6 +146,8 @@ class Flight:
                 log.event(state.stamp_s, "other_mode", rank=int(planner.last_mode))
         if getattr(planner, "last_guided", False):
             log.event(state.stamp_s, "guided")
+        if getattr(planner, "last_stalled", False):
+            log.event(state.stamp_s, "stalled")
         if on_step is not None:
             on_step(obs, new, state)
         traj, steps_per_plan, sp_every = self.traj, self.steps_per_plan, self.sp_every
