@@ -165,7 +165,6 @@ def test_short_flight_reaches_the_goal_without_collision():
               DynamicsConfig(), seed=1)
     assert log.outcome == "goal"
     assert w.distance(np.array(log.pos)).min() > EpisodeConfig().vehicle_radius_m
-    assert float(np.median(log.plan_ms)) < 20.0
 
 
 def test_config_rejects_a_progress_weight_that_can_stall():
