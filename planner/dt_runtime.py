@@ -116,7 +116,8 @@ class DTRuntimeConfig:
     on ``stall_rtg`` (never above the RTG asked for), its whole context included, until it moves again. Where the
     RTG asked for is more than the data ever earned from such a state, the model crawls: on-policy fine-tunes hovered
     for minutes at RTG 9.5 on plans that pass every check, and at a low RTG the same model flies out
-    (docs/decisions.md D44). 0: off."""
+    (docs/decisions.md D44). 0: off (the default: on dev worlds it cured every timeout, but on held-out ones it
+    failed its rule, D44)."""
     stall_s: float = field(default=4.0, metadata={"min": 0.5})
     stall_rtg: float = 2.0
 

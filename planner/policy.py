@@ -146,7 +146,7 @@ class DTPlanner:
             raw[2::3] = 0.0  # as in its data
         target = self.norm.target_in(raw)
         stalled = self._stall.update(obs.stamp_s, obs.pos_ned_m)
-        rtg_in = float(self.norm.rtg_in(min(self.rtg, self.cfg.stall_rtg) if stalled else self.rtg))
+        rtg_in = float(self.norm.rtg_in(self._clamp(min(self.rtg, self.cfg.stall_rtg)) if stalled else self.rtg))
         if stalled != self.last_stalled:  # the whole context asks for the new RTG (D44)
             self._ctx = deque(((rtg_in, *c[1:]) for c in self._ctx), maxlen=self.k)
         self.last_stalled = stalled
