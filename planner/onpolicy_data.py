@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.dt_runtime import StallWatch
+
 
 @dataclass(frozen=True)
 class OnPolicyTrainConfig:
@@ -38,15 +40,11 @@ def waits(branch_pos: np.ndarray, wait_m: float, go_m: float) -> np.ndarray:
 
 
 def stalled(stamp_s: np.ndarray, pos_ned_m: np.ndarray, stall_m: float, stall_s: float) -> np.ndarray:
-    """(T,) steps whose reference moved less than ``stall_m`` over the ``stall_s`` before them (steps earlier
-    than ``stall_s`` into the flight never count as stalled: the vehicle starts from rest)."""
-    t = np.asarray(stamp_s, dtype=float)
-    p = np.asarray(pos_ned_m, dtype=float)
-    if stall_m <= 0 or len(t) == 0:
-        return np.zeros(len(t), bool)
-    back = np.searchsorted(t, t - stall_s + 1e-6)  # first step within stall_s before each
-    moved = np.linalg.norm(p - p[np.maximum(back - 1, 0)], axis=1)
-    return (t - t[0] >= stall_s - 1e-6) & (moved < stall_m)
+    """(T,) steps whose reference moved less than ``stall_m`` (horizontally) over the ``stall_s`` before them,
+    by the runtime's own test (:class:`planner.dt_runtime.StallWatch`): steps earlier than ``stall_s`` into the
+    flight never count as stalled (the vehicle starts from rest)."""
+    watch = StallWatch(stall_m, stall_s)
+    return np.array([watch.update(t, p) for t, p in zip(stamp_s, pos_ned_m)], dtype=bool)
 
 
 def branch_rtg(rec, n_step: int | None, reward_timing: str, progress_per_m: float = 0.0) -> np.ndarray:

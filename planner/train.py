@@ -23,9 +23,9 @@ from tqdm import tqdm
 
 from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from planner.dt_objective import chosen_action, dt_loss, init_dt_from
+from planner.onpolicy_data import OnPolicyTrainConfig
 from planner.train_data import (
     Normalization,
-    OnPolicyTrainConfig,
     StepData,
     fit_normalization,
     fit_rtg_norm,

@@ -511,8 +511,8 @@ def test_fine_tune_on_another_reward_refits_the_rtg_units(model):
 
 
 def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_data(model, capsys):
-    from planner.onpolicy_data import waits
-    from planner.train_data import OnPolicyTrainConfig, load_many, load_steps
+    from planner.onpolicy_data import OnPolicyTrainConfig, waits
+    from planner.train_data import load_many, load_steps
 
     root, data, out = model
     onp = root / "on_policy"
