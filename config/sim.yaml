@@ -39,6 +39,8 @@ episode:
   time_limit_s: 240.0
   vehicle_radius_m: 0.25      # collision: vehicle centre closer than this to an obstacle surface
   stray_limit_m: 1.0
+  yaw_lookahead_s: 1.0        # the heading points at the plan this far ahead
+  dt_yaw_lookahead_s: null    # ...and this far while the DT flies (null: the same); 2.0 measured in D45, off
   look_at_withheld: true      # at rest, turn toward a plan withheld for unseen space (D38)
   fallback:
     stop_along_plan: true     # a stop follows the last plan's way round, where the map finds that clearer (D40)

@@ -38,6 +38,11 @@ class EpisodeConfig:
     """If the vehicle is this far from the reference, the next plan starts from the vehicle's own state."""
     yaw_lookahead_s: float = field(default=1.0, metadata={"min": 0.0})
     """The heading setpoint points at the trajectory this far ahead (the camera looks where the drone goes)."""
+    dt_yaw_lookahead_s: float | None = field(default=None, metadata={"min": 0.0, "dt_only": True})
+    """The same while the DT flies (None: ``yaw_lookahead_s``). At 2 s (a plan's end) the camera turns into a curve
+    sooner: on dev worlds fewer of the DT's plans were withheld for space it had not seen and more flights reached
+    the goal, but on the held-out worlds one fewer did (docs/decisions.md D45), so it is off. The experts always
+    fly ``yaw_lookahead_s``, as their data were made."""
     look_at_withheld: bool = field(default=True, metadata={"dt_only": True})
     """Where the fallback holds the heading and the planner's plan was withheld for ``unseen``, turn toward that
     plan instead, so that the camera can observe what kept it from flying (docs/decisions.md D38). ``dt_only``:
@@ -155,7 +160,10 @@ class Flight:
         ts = state.stamp_s + np.arange(0, steps_per_plan, sp_every) * dyn.dt
         sp_p, sp_v, sp_a = traj.sample(ts, 0), traj.sample(ts, 1), traj.sample(ts, 2)
         look = new is None and ep_cfg.look_at_withheld and getattr(planner, "last_reject", None) == "unseen"
-        yaw_sp = heading(traj, state.pos_ned_m, state.stamp_s, ep_cfg.yaw_lookahead_s,
+        ahead_s = ep_cfg.yaw_lookahead_s
+        if getattr(planner, "name", None) == "dt" and ep_cfg.dt_yaw_lookahead_s is not None:
+            ahead_s = ep_cfg.dt_yaw_lookahead_s
+        yaw_sp = heading(traj, state.pos_ned_m, state.stamp_s, ahead_s,
                          getattr(planner, "last_withheld", None) if look else None)
         batch = np.empty((steps_per_plan, 7))
         for k in range(steps_per_plan):
