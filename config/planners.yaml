@@ -33,6 +33,7 @@ dt:                         # the DT planner's runtime (the model itself is desc
   threads: 1                # onnxruntime intra-op threads
   check_s: 1.5              # each plan's first 1.5 s, and the fallback's stop after it, are checked against
   stop_decel_m_s2: 1.5      # the local map (the stop decelerates like the fallback's brake)...
+  stop_overshoot_s: 0.0     # (0.085: count where the vehicle runs on to past that stop, D46; off)
   max_speed_m_s: 1.2        # a plan faster than this is not returned (the experts fly 0.8 m/s)
   min_clearance_m: 0.3      # ...and not returned if it comes closer than this (the fallback flies); 0 = off
   max_vertical_m: 0.4       # nor if it leaves +-0.4 m about the goal's altitude (the map window is 1 m tall)

@@ -44,6 +44,7 @@ episode:
   look_at_withheld: true      # at rest, turn toward a plan withheld for unseen space (D38)
   fallback:
     stop_along_plan: true     # a stop follows the last plan's way round, where the map finds that clearer (D40)
+    overshoot_s: 0.0          # count where the vehicle runs on to past a stop: this x its speed (0.085 s here, D46; off)
 
 observation:
   shape: [100, 100, 10]       # the paper's 100 x 100 x 10 local window

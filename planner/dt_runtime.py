@@ -18,6 +18,9 @@ class DTRuntimeConfig:
     end in a collision during that stop (measured on a dev world)."""
     stop_decel_m_s2: float = field(default=1.5, metadata={"min": 0.1})
     """Mean deceleration of that stop: the fallback's (``planner.fallback.FallbackConfig.decel_m_s2``)."""
+    stop_overshoot_s: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    """How far the vehicle runs on past that stop's end, per m/s it starts from: the fallback's
+    (``planner.fallback.FallbackConfig.overshoot_s``)."""
     min_clearance_m: float = field(default=0.3, metadata={"min": 0.0})
     """A plan that comes closer than this to a known obstacle within ``check_s`` is not returned (the fallback
     flies instead); 0 turns the check off. When the reference is already closer (a late-seen obstacle, a

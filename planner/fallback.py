@@ -37,6 +37,10 @@ class FallbackConfig:
     """A stop (when the last plan is not kept) ends where that plan would be half the stop's duration later,
     following its way round an obstacle, where that keeps further from obstacles on the newest map than the stop
     straight along the velocity; false: always straight (docs/decisions.md D40)."""
+    overshoot_s: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    """The vehicle runs on past a stop's end by about this times the speed the stop starts from (the position
+    controller's lag; the simulated PX4-like vehicle: 0.085 s, docs/decisions.md D46). A check of a plan and the
+    stop after it (:func:`then_stop`) counts that point too; 0: the reference's end alone."""
 
 
 Clearance = Callable[[np.ndarray], np.ndarray]
@@ -72,10 +76,15 @@ def then_stop(plan: Trajectory, stamp_s: float, span_s: float, cfg: FallbackConf
     ``stamp_s`` (n,), points (n, 3)), ``samples`` along the plan and ``stop_samples`` along the stop after it."""
     span = min(span_s, plan.duration_s)
     dt = np.linspace(0.0, span, samples)
-    stop = brake(stamp_s + span, *plan.state(stamp_s + span), cfg)
+    p, v, a = plan.state(stamp_s + span)
+    stop = brake(stamp_s + span, p, v, a, cfg)
     dt_stop = np.linspace(0.0, stop.duration_s, stop_samples + 1)[1:]
     pts = np.vstack([plan.sample(stamp_s + dt), stop.sample(stop.stamp_s + dt_stop)])
-    return np.concatenate([dt, span + dt_stop]), pts
+    times = np.concatenate([dt, span + dt_stop])
+    if cfg.overshoot_s > 0.0:  # where the vehicle, not the reference, comes to rest
+        pts = np.vstack([pts, pts[-1] + cfg.overshoot_s * np.asarray(v, float)])
+        times = np.append(times, times[-1] + 1e-3)
+    return times, pts
 
 
 def fallback(current: Trajectory, stamp_s: float, cfg: FallbackConfig, clearance: Clearance | None = None

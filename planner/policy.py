@@ -328,8 +328,8 @@ class DTPlanner:
         stop after them; the view and the clearance checks of one plan share them."""
         if self._checked_for is not None and self._checked_for[0] is traj:
             return self._checked_for[1]
-        checked = then_stop(traj, obs.stamp_s, self.cfg.check_s, FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2),
-                            16, 8)
+        stop = FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2, overshoot_s=self.cfg.stop_overshoot_s)
+        checked = then_stop(traj, obs.stamp_s, self.cfg.check_s, stop, 16, 8)
         self._checked_for = (traj, checked)
         return checked
 
