@@ -39,7 +39,7 @@ def test_the_simulated_vehicle_runs_on_past_a_stop_by_about_the_default_overshoo
 
 def test_then_stop_adds_the_point_the_vehicle_runs_on_to():
     plan = straight(0.8)
-    dt0, pts0 = then_stop(plan, 0.0, 1.5, FallbackConfig(), 16, 8)
+    _, pts0 = then_stop(plan, 0.0, 1.5, FallbackConfig(), 16, 8)
     dt1, pts1 = then_stop(plan, 0.0, 1.5, FallbackConfig(overshoot_s=0.085), 16, 8)
     np.testing.assert_allclose(pts1[:-1], pts0, atol=1e-12)
     np.testing.assert_allclose(pts1[-1], pts0[-1] + 0.085 * plan.state(1.5)[1], atol=1e-12)
