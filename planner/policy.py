@@ -80,6 +80,7 @@ class DTPlanner:
         """The DT's own plan when the last plan() withheld it (the rollout turns toward it, ``look_at_withheld``)."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
         self._stall = StallWatch(self.cfg.stall_m, self.cfg.stall_s)
+        self._stop = FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2, overshoot_s=self.cfg.stop_overshoot_s)
         self.reset(np.zeros(3))
 
     # -- RTG ---------------------------------------------------------------------------------------------------
@@ -328,8 +329,7 @@ class DTPlanner:
         stop after them; the view and the clearance checks of one plan share them."""
         if self._checked_for is not None and self._checked_for[0] is traj:
             return self._checked_for[1]
-        stop = FallbackConfig(decel_m_s2=self.cfg.stop_decel_m_s2, overshoot_s=self.cfg.stop_overshoot_s)
-        checked = then_stop(traj, obs.stamp_s, self.cfg.check_s, stop, 16, 8)
+        checked = then_stop(traj, obs.stamp_s, self.cfg.check_s, self._stop, 16, 8)
         self._checked_for = (traj, checked)
         return checked
 
