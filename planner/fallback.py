@@ -37,10 +37,11 @@ class FallbackConfig:
     """A stop (when the last plan is not kept) ends where that plan would be half the stop's duration later,
     following its way round an obstacle, where that keeps further from obstacles on the newest map than the stop
     straight along the velocity; false: always straight (docs/decisions.md D40)."""
-    overshoot_s: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    overshoot_s: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0, "off": 0.0})
     """The vehicle runs on past a stop's end by about this times the speed the stop starts from (the position
     controller's lag; the simulated PX4-like vehicle: 0.085 s, docs/decisions.md D46). A check of a plan and the
-    stop after it (:func:`then_stop`) counts that point too; 0: the reference's end alone."""
+    stop after it (:func:`then_stop`) counts that point too; 0: the reference's end alone (``off``: an expert
+    collection made before this setting resumes while it is 0)."""
 
 
 Clearance = Callable[[np.ndarray], np.ndarray]

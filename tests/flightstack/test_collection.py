@@ -41,6 +41,18 @@ def test_episode_settings_only_the_dt_reads_do_not_block_a_resume(tmp_path):
         prepare(tmp_path, _of(sim=longer))
 
 
+def test_a_setting_added_later_resumes_an_older_collection_while_it_is_off(tmp_path):
+    base = SimConfig()
+    older = _of(sim=base)
+    older["sim"]["episode"]["fallback"].pop("overshoot_s", None)  # a collection made before the setting existed
+    prepare(tmp_path, older)
+    prepare(tmp_path, _of(sim=base))  # off (0): flies as before, resumes
+    on = dataclasses.replace(base, episode=dataclasses.replace(
+        base.episode, fallback=dataclasses.replace(base.episode.fallback, overshoot_s=0.085)))
+    with pytest.raises(CollectError, match="sim differ"):
+        prepare(tmp_path, _of(sim=on))
+
+
 def test_a_style_can_tie_the_experts_speed_to_their_margin():
     from flightstack.planners import make_planner
     from planner.collect import TrajectoryJob, draw_style, styled
