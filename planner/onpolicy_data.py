@@ -26,6 +26,23 @@ class OnPolicyTrainConfig:
     the branch: EGO- and ViGO-style start from rest slowly, and a DT that flies only the first period of each
     plan turns that wait into a hover (D44); 0: every step keeps its label."""
     go_m: float = field(default=0.2, metadata={"min": 0.0})
+    share: float | None = field(default=None, metadata={"min": 0.0, "max": 1.0})
+    """The fraction of each DT batch drawn from the on-policy steps (the rest from the expert flights), so that a
+    few on-policy records beside a large expert collection still weigh (D47); None: every step alike."""
+
+
+def batch_steps(rng: np.random.Generator, tr: np.ndarray, on_policy: np.ndarray | None, share: float | None,
+                batch: int) -> np.ndarray:
+    """The ``batch`` training steps (window ends) of one DT batch, drawn from ``tr``: uniformly, or with ``share``
+    of them from its on-policy steps (``on_policy`` (S,) bool) and the rest from its expert steps."""
+    if share is None:
+        return rng.choice(tr, batch)
+    onp = np.zeros(0, bool) if on_policy is None else on_policy[tr]
+    if not onp.any() or onp.all():
+        raise ValueError(f"on_policy.share {share}: the training steps need both on-policy and expert steps "
+                         f"({int(onp.sum())} of {len(tr)} are on-policy)")
+    n = round(share * batch)
+    return np.concatenate([rng.choice(tr[~onp], batch - n), rng.choice(tr[onp], n)])
 
 
 def waits(branch_pos: np.ndarray, wait_m: float, go_m: float) -> np.ndarray:

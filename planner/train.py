@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from planner.dt_objective import chosen_action, dt_loss, init_dt_from
-from planner.onpolicy_data import OnPolicyTrainConfig
+from planner.onpolicy_data import OnPolicyTrainConfig, batch_steps
 from planner.train_data import (
     Normalization,
     StepData,
@@ -245,9 +245,9 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     model.train()
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 2, step])
-        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, rng.choice(tr, tc.batch), k,
-                                                       cfg.context_actions, rng.integers(0, len(mats), tc.batch),
-                                                       mats)
+        ends = batch_steps(rng, tr, data.on_policy, cfg.on_policy.share, tc.batch)
+        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, cfg.context_actions,
+                                                       rng.integers(0, len(mats), tc.batch), mats)
         loss = dt_loss(model(rtg, lat, tgt, shown, mask), act, w, tc.wta_eps, tc.mode_weight)
         opt.zero_grad()
         loss.backward()

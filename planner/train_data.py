@@ -43,6 +43,8 @@ class StepData:
     horizon_s: float
     label_ok: np.ndarray | None = None
     """(S,) bool: the step's action label is the expert's (False around injected detours, D22); None = all."""
+    on_policy: np.ndarray | None = None
+    """(S,) bool: the step is from an on-policy record (the DT flew, an expert branch labels it); None = none."""
 
     def labelled(self, idx: np.ndarray) -> np.ndarray:
         """Whether each step of ``idx`` (any shape) carries an expert action label."""
@@ -128,7 +130,7 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     if not files:
         raise ValueError(f"{root}: the manifest lists no trajectories with outcome in {list(outcomes)}")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj",
-                                                          "ok")}
+                                                          "ok", "onp")}
     keys, experts = [], []
     offset = 0
     shape = horizon = None
@@ -154,6 +156,7 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
             ok &= ~waits(rec.branch_pos, on_policy.wait_m, on_policy.go_m)
         parts["action"].append(np.where(ok[:, None], action, 0.0))
         parts["ok"].append(ok)
+        parts["onp"].append(np.full(n, relabelled))
         if relabelled:
             parts["rtg"].append(branch_rtg(rec, n_step, reward_timing, progress_per_m))
             parts["reward"].append(rec.branch_cells[:, 1 if reward_timing == "next" else 0].astype(float))
@@ -172,7 +175,7 @@ def load_steps(root: Path, n_step: int | None, outcomes: tuple[str, ...] = ("goa
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     return StepData(cat["bits"], cat["target"].astype(np.float32), cat["action"].astype(np.float32),
                     cat["reward"].astype(np.float32), cat["rtg"].astype(np.float32), cat["start"], cat["traj"],
-                    keys, experts, shape, manifest["digest"], horizon, cat["ok"])
+                    keys, experts, shape, manifest["digest"], horizon, cat["ok"], cat["onp"])
 
 
 def load_many(roots: Path | list[Path], *args: Any, **kwargs: Any) -> StepData:
@@ -195,7 +198,8 @@ def load_many(roots: Path | list[Path], *args: Any, **kwargs: Any) -> StepData:
                     np.concatenate([p.traj_of_step + o for p, o in zip(parts, trajs)]),
                     [k for p in parts for k in p.world_key], [e for p in parts for e in p.expert], parts[0].obs_shape,
                     hashlib.sha256("".join(p.digest for p in parts).encode()).hexdigest(), parts[0].horizon_s,
-                    np.concatenate([p.labelled(np.arange(p.n_steps)) for p in parts]))
+                    np.concatenate([p.labelled(np.arange(p.n_steps)) for p in parts]),
+                    np.concatenate([np.zeros(p.n_steps, bool) if p.on_policy is None else p.on_policy for p in parts]))
 
 
 def map_res_m(roots: Path | list[Path]) -> float:

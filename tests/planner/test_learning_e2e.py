@@ -538,6 +538,7 @@ def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_dat
     assert both.n_steps == one.n_steps + two.n_steps and both.expert == one.expert + two.expert
     assert np.array_equal(both.traj_start[one.n_steps:], two.traj_start + one.n_steps)
     assert both.digest not in (one.digest, two.digest) and load_many(data, 2).digest == one.digest
+    assert not both.on_policy[:one.n_steps].any() and both.on_policy[one.n_steps:].all()  # what share draws from
     # A branch that waited and then went leaves its step unlabelled, and only that (wait_m, D44).
     recs = [decode(f) for f in trajectory_files(onp)]
     wait_m = float(np.median([np.linalg.norm(r.branch_pos[:, 1, :2] - r.branch_pos[:, 0, :2], axis=1) for r in recs]))

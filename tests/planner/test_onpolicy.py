@@ -8,7 +8,7 @@ from planner.collect import CollectConfig, fit_actions, straight_plan
 from planner.dataset import TrajectoryRecord
 from planner.observation import ObservationConfig
 from planner.onpolicy import branch_label, fly_relabelled
-from planner.onpolicy_data import branch_rtg, stalled, waits
+from planner.onpolicy_data import batch_steps, branch_rtg, stalled, waits
 from planner.reward import n_step_rtg
 from planner.rollout import EpisodeConfig, Flight
 from planner.train_data import trajectory_rewards
@@ -168,3 +168,17 @@ def test_a_branch_that_waits_and_then_goes_is_flagged_and_one_that_stops_or_flie
     pos[1, :, 2] += np.array([0.0, -0.3, -0.6, -0.9])  # vertical motion does not count as going
     assert waits(pos, 0.05, 0.2).tolist() == [True, False, False, True, False]
     assert not waits(pos, 0.0, 0.2).any()
+
+
+def test_a_batch_draws_its_share_from_the_on_policy_steps():
+    on_policy = np.zeros(1000, bool)
+    on_policy[900:] = True  # a tenth of the steps
+    tr = np.arange(0, 1000, 2)
+    rng = np.random.default_rng(0)
+    ends = np.concatenate([batch_steps(rng, tr, on_policy, 0.25, 64) for _ in range(20)])
+    assert np.isin(ends, tr).all() and len(ends) == 20 * 64
+    assert on_policy[ends].mean() == 0.25
+    uniform = batch_steps(np.random.default_rng(1), tr, on_policy, None, 64)
+    assert np.array_equal(uniform, np.random.default_rng(1).choice(tr, 64))  # None: the draw as before
+    with pytest.raises(ValueError, match="both on-policy and expert"):
+        batch_steps(rng, tr, np.zeros(1000, bool), 0.25, 64)
