@@ -145,22 +145,20 @@ def _settings(suites: list[str], seed: int, sensing: str, cfg: CollectConfig, si
     if on_policy is not None:  # the DT flies: its runtime and every episode setting shape the record
         return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": to_dict(sim),
                 "planners": to_dict(pcfg), "on_policy": on_policy}
-    # Only the experts fly here: the DT runtime section, and episode settings only the DT's runtime reads,
-    # do not change what is recorded (so a collection made before such a setting existed still resumes).
-    dt_only = {f.name for f in dataclasses.fields(sim.episode) if f.metadata.get("dt_only")}
-    sim_d = _as_before(sim)
-    sim_d["episode"] = {k: v for k, v in sim_d["episode"].items() if k not in dt_only}
-    return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": sim_d,
+    # Only the experts fly here: the DT runtime section, and sim settings only the DT's runtime reads, do not
+    # change what is recorded (so a collection made before such a setting existed still resumes).
+    return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": _experts_view(sim),
             "planners": {k: v for k, v in to_dict(pcfg).items() if k != "dt"}}
 
 
-def _as_before(obj: Any) -> Any:
-    """``to_dict(obj)`` without the fields that hold their ``off`` value (``field(metadata={"off": v})``): a setting
-    added later whose ``off`` value flies as before it existed, so that older collections still resume (D47)."""
+def _experts_view(obj: Any) -> Any:
+    """``to_dict(obj)`` without what cannot change an expert's flight: fields marked ``dt_only`` (D39), and fields
+    that hold their ``off`` value (``field(metadata={"off": v})``: a setting added later whose ``off`` value
+    flies as before it existed, D47)."""
     if not dataclasses.is_dataclass(obj):
         return to_dict(obj)
-    return {f.name: _as_before(getattr(obj, f.name)) for f in dataclasses.fields(obj)
-            if "off" not in f.metadata or getattr(obj, f.name) != f.metadata["off"]}
+    return {f.name: _experts_view(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+            if not f.metadata.get("dt_only") and ("off" not in f.metadata or getattr(obj, f.name) != f.metadata["off"])}
 
 
 def prepare(out: Path, settings: dict[str, Any]) -> None:
