@@ -43,6 +43,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--n-step", default=None, help="override the config's N-step RTG: N, or 'episode' (ablation)")
     tr.add_argument("--init-from", default=None, metavar="MODEL_DIR",
                     help="fine-tune: reuse this model's encoder and normalization, start the DT from its weights")
+    tr.add_argument("--latent-cache", default=None, metavar="DIR",
+                    help="keep the frozen encoder's map latents here and reuse them in later runs (fine-tunes on "
+                         "the same data skip most of their encoding; ~4 KB per distinct map)")
     tr.add_argument("--no-progress", action="store_true")
 
 
@@ -139,7 +142,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     try:
-        result = train(data, out, cfg, progress=not args.no_progress, init_from=init_from)
+        result = train(data, out, cfg, progress=not args.no_progress, init_from=init_from,
+                       latent_cache=None if args.latent_cache is None else Path(args.latent_cache))
     except ValueError as exc:
         if init_from is None:
             raise
@@ -147,5 +151,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     card = result.pop("card")
     print(json.dumps({"model": str(out), "train_wall_s": result["train_wall_s"], "rtg_range": card["rtg_range"],
                       "rtg_default": card["rtg_default"], "parity": card["parity"],
-                      "ae_final": result["ae_final"], "dt_final": result["dt_final"]}, indent=2))
+                      "latents": result["latents"], "ae_final": result["ae_final"], "dt_final": result["dt_final"]},
+                     indent=2))
     return 0

@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from planner.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from planner.dt_objective import chosen_action, dt_loss, init_dt_from
+from planner.latents import encode_cached
 from planner.onpolicy_data import OnPolicyTrainConfig, batch_steps
 from planner.train_data import (
     Normalization,
@@ -202,21 +203,6 @@ def _ae_val(enc: MapEncoder, dec: MapDecoder, data: StepData, va: np.ndarray, pw
     return out
 
 
-@torch.no_grad()
-def encode_all(enc: MapEncoder, data: StepData, mats: np.ndarray | None = None, batch: int = 256,
-               progress: bool = False) -> np.ndarray:
-    """Latents (n_sym, S, L) of every step's map under each symmetry in ``mats`` (default: the identity only)."""
-    mats = symmetries()[:1] if mats is None else mats
-    out = np.empty((len(mats), data.n_steps, enc.fc.out_features), np.float32)
-    starts = range(0, data.n_steps, batch)
-    for a in tqdm(starts, desc="latents", unit="batch", disable=not progress, file=sys.stderr):
-        idx = np.arange(a, min(a + batch, data.n_steps))
-        maps = data.maps(idx)
-        for v, m in enumerate(mats):
-            out[v, idx] = enc(torch.from_numpy(transform_maps(maps, m))).numpy()
-    return out
-
-
 def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
     """:func:`planner.train_data.window_inputs` as tensors."""
     return tuple(torch.from_numpy(a) for a in window_inputs(*args, **kw))
@@ -346,10 +332,11 @@ def _source_model(init_from: Path, cfg: TrainConfig) -> tuple[MapEncoder, Decisi
 
 
 def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bool = True,
-          init_from: Path | None = None) -> dict[str, Any]:
+          init_from: Path | None = None, latent_cache: Path | None = None) -> dict[str, Any]:
     """Both phases, then ONNX export and the model card; returns the training summary. With ``init_from`` (a
     model directory) phase 1 is skipped: its encoder is reused, its normalization kept, the DT starts from its
-    weights (fine-tuning; more modes start as copies of its head). A list of ``data_dir`` trains as one."""
+    weights (fine-tuning; more modes start as copies of its head). A list of ``data_dir`` trains as one.
+    ``latent_cache``: a folder that keeps the frozen encoder's latents between runs (planner/latents.py)."""
     from planner.export import export_model
 
     set_cpu_mode(cfg)
@@ -370,7 +357,7 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     else:
         enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, mats, res_m)
     t1 = time.perf_counter()
-    latents = encode_all(enc, data, mats, progress=progress)
+    latents, latent_counts = encode_cached(enc, data, mats, latent_cache, progress)
     same_reward = source is not None and source.get("reward_progress_per_m", 0.0) == cfg.reward_progress_per_m
     if source is None:
         norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
@@ -387,6 +374,7 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     summary = {"map_res_m": res_m,
                "trajectories": len(data.expert), "steps": data.n_steps, "train_steps": len(tr), "val_steps": len(va),
                "worlds": len(set(data.world_key)), "ae_wall_s": round(t1 - t0, 1), "dt_wall_s": round(t2 - t1, 1),
+               "latents": latent_counts,
                "ae_final": ae_hist[-1] if ae_hist else None, "dt_final": dt_hist[-1] if dt_hist else None,
                "rtg_percentiles": {p: round(float(np.percentile(rtg_user, p)), 3) for p in (1, 5, 25, 50, 75, 95, 99)}}
     if source is not None:

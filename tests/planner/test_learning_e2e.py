@@ -502,7 +502,10 @@ def test_fine_tune_on_another_reward_refits_the_rtg_units(model):
     cfg.write_text((root / "train.yaml").read_text() + "reward_progress_per_m: 500.0\n")
     ft = root / "model_progress"
     assert main(["train", "--data", str(data), "--out", str(ft), "--config", str(cfg), "--init-from", str(out),
-                 "--no-progress"]) == 0
+                 "--latent-cache", str(root / "latents"), "--no-progress"]) == 0
+    counts = json.loads((ft / "train_log.json").read_text())["summary"]["latents"]
+    assert counts["cached"] == 0 and 0 < counts["encoded"] <= counts["steps"]  # a fresh cache: each map once
+    assert len(list((root / "latents").glob("*/*.keys.npy"))) == 1
     card, src = load_card(ft), load_card(out)
     assert card["reward_progress_per_m"] == 500.0 and "per metre" in card["rtg_units"]
     assert card["rtg_norm"] > src["rtg_norm"] and card["rtg_range"][1] > src["rtg_range"][1]
