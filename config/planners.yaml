@@ -59,4 +59,5 @@ dt:                         # the DT planner's runtime (the model itself is desc
                             #   return, though rays cleared it since (D36); the DT still sees its usual map
   stall_m: 0.0              # while the reference moved less than this over stall_s, condition the DT (whole context)
   stall_s: 4.0              #   on stall_rtg (never above the RTG asked for) until it moves: an RTG the data never
-  stall_rtg: 2.0            #   earned from a stall made on-policy models hover (D44); 0 = off
+  stall_rtg: 2.0            #   earned from a stall made on-policy models hover (D44); 0 = off. With it on, turn
+                            #   slow_retry on too: a stall whose plans are all too fast never ends (D48)

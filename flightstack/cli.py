@@ -78,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     rs.add_argument("--runs", default="runs/results", help="where the evaluation runs go")
     rs.add_argument("--out", default="docs/results.md")
+    rs.add_argument("--planners-config", default=None,
+                    help="planners YAML for every flight (default config/planners.yaml); named in the report")
 
     bn = sub.add_parser("bench", help="speed figures as JSON")
     bn.add_argument("what", choices=["planners", "perception", "planner"],
@@ -250,8 +252,9 @@ def cmd_results(args: argparse.Namespace) -> int:
         raise UsageError("--rtg needs at least two values, --episodes and --workers at least 1")
     out = Path(args.out)
     _check_out_dir(out.parent)
+    pc = None if args.planners_config is None else Path(args.planners_config)
     report = build_report(model, rtgs, args.episodes, args.workers, Path(args.runs), out, load_sim_config(),
-                          load_planners_config(), (t_sw, r0, r1))
+                          load_planners_config(args.planners_config), (t_sw, r0, r1), pc)
     for sensing, claims in report["claims"].items():
         for c in claims:
             print(f"[{sensing}] {'PASS' if c['holds'] else 'FAIL'}  {c['claim']}: {c['measured']}")

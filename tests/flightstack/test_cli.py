@@ -74,3 +74,25 @@ def test_suite_takes_the_collect_spelling_too():
     assert _validate_eval(ns)[1] == ["grid", "random"]
     ns.suite = "random"
     assert _validate_eval(ns)[1] == ["random"]
+
+
+def test_results_flies_the_planners_config_it_is_given_and_hands_its_path_to_the_report(tmp_path, capsys, monkeypatch):
+    import flightstack.results as results
+
+    cfg = tmp_path / "planners.yaml"
+    cfg.write_text("dt:\n  stall_m: 0.2\n  slow_retry: true\n")
+    seen = {}
+
+    def fake_report(model, rtgs, episodes, workers, runs, out, sim, pcfg, switch, planners_config=None):
+        seen.update(pcfg=pcfg, named=planners_config)
+        return {"claims": {}, "wall_s": 0.0, "display": []}
+
+    monkeypatch.setattr(results, "build_report", fake_report)
+    out = tmp_path / "docs" / "results.md"
+    assert main(["results", "--planners-config", str(cfg), "--out", str(out), "--runs", str(tmp_path / "r")]) == 0
+    assert seen["pcfg"].dt.stall_m == 0.2 and seen["pcfg"].dt.slow_retry and seen["named"] == cfg
+    assert main(["results", "--out", str(out), "--runs", str(tmp_path / "r")]) == 0
+    assert seen["pcfg"].dt.stall_m == 0.0 and seen["named"] is None  # the default runtime, named as such
+    cfg.write_text("dt:\n  stall: 0.2\n")
+    code, err = _run(["results", "--planners-config", str(cfg), "--out", str(out)], capsys)
+    assert code == 2 and "dt.stall: unknown key" in err[0]
