@@ -139,11 +139,18 @@ def cmd_train(args: argparse.Namespace) -> int:
         if not (init_from / "torch_weights.pt").exists():
             raise LearnUsageError(f"--init-from {init_from}: no torch_weights.pt (a model directory made by "
                                   "`flightstack train`)")
+    cache = None if args.latent_cache is None else Path(args.latent_cache)
+    if cache is not None:  # checked now, not after the encoding it would store
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            (cache / ".write-probe").write_text("")
+            (cache / ".write-probe").unlink()
+        except OSError as exc:
+            raise LearnUsageError(f"--latent-cache {cache}: not a writable directory ({exc.strerror or exc})") from None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     try:
-        result = train(data, out, cfg, progress=not args.no_progress, init_from=init_from,
-                       latent_cache=None if args.latent_cache is None else Path(args.latent_cache))
+        result = train(data, out, cfg, progress=not args.no_progress, init_from=init_from, latent_cache=cache)
     except ValueError as exc:
         if init_from is None:
             raise

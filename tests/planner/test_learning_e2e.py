@@ -501,6 +501,10 @@ def test_fine_tune_on_another_reward_refits_the_rtg_units(model):
     cfg = root / "train_progress.yaml"
     cfg.write_text((root / "train.yaml").read_text() + "reward_progress_per_m: 500.0\n")
     ft = root / "model_progress"
+    (root / "a_file").write_text("x")
+    assert main(["train", "--data", str(data), "--out", str(ft), "--config", str(cfg), "--init-from", str(out),
+                 "--latent-cache", str(root / "a_file"), "--no-progress"]) == 2  # refused before any training
+    assert not ft.exists() and (root / "a_file").read_text() == "x"
     assert main(["train", "--data", str(data), "--out", str(ft), "--config", str(cfg), "--init-from", str(out),
                  "--latent-cache", str(root / "latents"), "--no-progress"]) == 0
     counts = json.loads((ft / "train_log.json").read_text())["summary"]["latents"]
