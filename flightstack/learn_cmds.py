@@ -28,6 +28,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     help="spread work over a Ray cluster ('local' starts one)")
     co.add_argument("--config", default=None, help="collect YAML (default config/collect.yaml)")
     co.add_argument("--sim-config", default=None, help="sim YAML (default config/sim.yaml)")
+    co.add_argument("--planners-config", default=None,
+                    help="planners YAML (default config/planners.yaml): the experts' settings and, with "
+                         "--on-policy, the DT's runtime; recorded in the manifest")
     co.add_argument("--on-policy", default=None, metavar="MODEL_DIR",
                     help="fly this DT model instead and label each of its steps with the expert's branch "
                          "(DAgger, docs/decisions.md D43)")
@@ -79,12 +82,13 @@ def cmd_collect(args: argparse.Namespace) -> int:
         raise LearnUsageError(f"--seed: worlds {args.seed}..{last_world} reach the held-out range "
                               f"(>= {HELD_OUT_SEED_MIN}); collect from a lower seed")
     sim = load_sim_config(args.sim_config)
+    planners = load_planners_config(args.planners_config)
     # A branch flies the action's whole horizon (2 s = 4 plan periods at 2 Hz).
     on_policy = _on_policy(args, max(1, round(cfg.horizon_s * sim.episode.plan_rate_hz)))
     t0 = time.perf_counter()
     try:
         manifest = collect(args.trajectories, suites, Path(args.out), args.seed, args.sensing, args.workers, cfg,
-                           sim, load_planners_config(), ray_address=args.ray,
+                           sim, planners, ray_address=args.ray,
                            progress=not args.no_progress, on_policy=on_policy)
     except CollectError as exc:
         raise LearnUsageError(str(exc)) from None

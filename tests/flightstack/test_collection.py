@@ -73,3 +73,26 @@ def test_a_style_can_tie_the_experts_speed_to_their_margin():
         assert getattr(cfg, margin) == style[margin]
     styles = [draw_style(j, tied) for j in jobs]
     assert min(s["speed_m_s"] for s in styles) < 0.7 and max(s["speed_m_s"] for s in styles) > 1.0
+
+
+def test_collect_flies_the_planners_config_it_is_given(tmp_path, monkeypatch, capsys):
+    import flightstack.collection as collection
+    from flightstack.cli import main
+
+    seen = {}
+
+    def fake_collect(n, suites, out, seed, sensing, workers, cfg, sim, pcfg, **kw):
+        seen["pcfg"] = pcfg
+        return {"trajectories": n, "steps": 0, "bytes_per_step": 0.0, "digest": "d", "per_expert": {}}
+
+    monkeypatch.setattr(collection, "collect", fake_collect)
+    p = tmp_path / "planners.yaml"
+    p.write_text("dt:\n  stall_m: 0.2\nego:\n  speed_m_s: 0.7\n")
+    args = ["collect", "--trajectories", "1", "--out", str(tmp_path / "d"), "--no-progress"]
+    assert main([*args, "--planners-config", str(p)]) == 0
+    assert seen["pcfg"].dt.stall_m == 0.2 and seen["pcfg"].ego.speed_m_s == 0.7
+    assert main(args) == 0 and seen["pcfg"] == PlannersConfig()  # without it: config/planners.yaml
+    p.write_text("ego:\n  speed: 0.7\n")
+    capsys.readouterr()
+    assert main([*args, "--planners-config", str(p)]) == 2
+    assert "ego.speed: unknown key" in capsys.readouterr().err
