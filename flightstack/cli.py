@@ -89,12 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _check_out_dir(out: Path) -> None:
-    """Fail before anything is written if ``out`` cannot hold results. A probe file is created and removed;
-    a directory made only for probing is removed again, so a failed check leaves nothing behind."""
+def _check_out_dir(out: Path, flag: str = "--out") -> None:
+    """Fail before anything is written if ``out`` (given as ``flag``) cannot hold results. A probe file is created
+    and removed; a directory made only for probing is removed again, so a failed check leaves nothing behind."""
     existed = out.exists()
     if existed and not out.is_dir():
-        raise UsageError(f"--out {out}: exists and is not a directory")
+        raise UsageError(f"{flag} {out}: exists and is not a directory")
     made = []
     try:
         for parent in reversed([out, *out.parents]):
@@ -110,7 +110,7 @@ def _check_out_dir(out: Path) -> None:
                 d.rmdir()
             except OSError:
                 pass
-        raise UsageError(f"--out {out}: not writable ({exc.strerror or exc})") from None
+        raise UsageError(f"{flag} {out}: not writable ({exc.strerror or exc})") from None
     for d in reversed(made):
         d.rmdir()
 

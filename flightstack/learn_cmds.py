@@ -145,12 +145,9 @@ def cmd_train(args: argparse.Namespace) -> int:
                                   "`flightstack train`)")
     cache = None if args.latent_cache is None else Path(args.latent_cache)
     if cache is not None:  # checked now, not after the encoding it would store
-        try:
-            cache.mkdir(parents=True, exist_ok=True)
-            (cache / ".write-probe").write_text("")
-            (cache / ".write-probe").unlink()
-        except OSError as exc:
-            raise LearnUsageError(f"--latent-cache {cache}: not a writable directory ({exc.strerror or exc})") from None
+        from flightstack.cli import _check_out_dir
+
+        _check_out_dir(cache, "--latent-cache")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     try:
