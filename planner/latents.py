@@ -97,16 +97,10 @@ class LatentCache:
                     at.append(u)
             if not rows:
                 continue
-            lat = np.load(lp, mmap_mode="r")
-            if lat.shape[0] != out.shape[0] or lat.shape[2] != out.shape[2]:
-                raise ValueError(f"{lp}: latents of shape {lat.shape} do not fit this run's {out.shape}; "
-                                 "delete the folder and let the run refill it")
-            here = np.zeros(len(uniq), bool)
-            here[at] = True
-            steps = np.flatnonzero(here[inverse])  # every step whose map this shard holds
-            row_of = np.full(len(uniq), -1)
+            row_of = np.full(len(uniq), -1)  # distinct map -> its row in this shard
             row_of[at] = rows
-            out[:, steps] = lat[:, row_of[inverse[steps]]]
+            steps = np.flatnonzero(row_of[inverse] >= 0)  # every step whose map this shard holds
+            out[:, steps] = np.load(lp, mmap_mode="r")[:, row_of[inverse[steps]]]
             found[steps] = True
         return found
 
