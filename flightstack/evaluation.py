@@ -28,7 +28,7 @@ from sim.world import World
 from sim.worlds import make_world
 
 SUMMARY_KEYS = ("flight_dist_m", "avg_vel_m_s", "flight_time_s", "dtw_error_m", "obs_count", "min_clearance_m",
-                "mean_clearance_m", "plan_ms_mean", "realtime_factor", "no_plan_frac")
+                "mean_clearance_m", "mean_clearance_time_m", "plan_ms_mean", "realtime_factor", "no_plan_frac")
 
 
 @dataclass(frozen=True)

@@ -65,9 +65,11 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
         rtgs = [r for r, _ in rows]
         rho_t = _spearman(*_pairs(rtgs, [v["flight_time_s"] for _, v in rows]))
         rho_c = _spearman(*_pairs(rtgs, [v["mean_clearance_m"] for _, v in rows]))
-        claims.append({"claim": f"{suite}: over {len(rows)} RTG values flight time and mean clearance fall as RTG "
-                                "rises (Spearman < 0)",
-                       "measured": f"Spearman(RTG, flight time) = {rho_t}, Spearman(RTG, mean clearance) = {rho_c}",
+        rho_ct = _spearman(*_pairs(rtgs, [v.get("mean_clearance_time_m") for _, v in rows]))
+        claims.append({"claim": f"{suite}: over {len(rows)} RTG values flight time and mean clearance (per metre of "
+                                "path) fall as RTG rises (Spearman < 0)",
+                       "measured": f"Spearman(RTG, flight time) = {rho_t}, Spearman(RTG, mean clearance) = {rho_c} "
+                                   f"(per second of flight: {rho_ct})",
                        "holds": len(rows) >= 5 and rho_t is not None and rho_c is not None and rho_t < 0
                        and rho_c < 0})
     collisions = {}
@@ -133,6 +135,21 @@ def _progress_md(results: dict[str, Any], order: list[str]) -> list[str]:
     return lines
 
 
+def _clearance_md(results: dict[str, Any], order: list[str]) -> list[str]:
+    """Mean clearance of the successful flights, per metre of path (the claims' measure) and per second of flight."""
+    def cell(v: dict[str, Any] | None, key: str) -> str:
+        return "—" if v is None or v.get(key) is None else f"{v[key]:.3f}"
+
+    lines = ["| Method | grid, per metre (m) | grid, per second (m) | random, per metre (m) | random, per second (m) |",
+             "|---|---:|---:|---:|---:|"]
+    for lab in order:
+        per = results["summary"].get(lab, {})
+        lines.append(f"| {display_name(lab)} | " + " | ".join(
+            cell(per.get(suite), key) for suite in ("grid", "random")
+            for key in ("mean_clearance_m", "mean_clearance_time_m")) + " |")
+    return lines
+
+
 def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, workers: int, runs: Path, out_md: Path,
                  sim: SimConfig, pcfg: PlannersConfig, switch: tuple[float, float, float],
                  planners_config: Path | None = None) -> dict[str, Any]:
@@ -179,6 +196,11 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         f"({card.get('rtg_units', '')}).", "",
         "Rows `DT (RTG = r)` are one model flown at each RTG; the experts are the training experts at 0.8 m/s.",
         "", "## Claims, camera sensing (the drone's own view)", "", *_claims_md(claims["camera"]), "",
+        "Mean clearance is the mean distance from the path to an obstacle surface per metre of path (the path "
+        "resampled every 0.1 m, as for DTW); the mean over the flight's time samples is beside it. A faster flight "
+        "spends about the same seconds in the open start and goal areas and fewer among the obstacles, so its mean "
+        "per second can rise with its speed alone, wherever its path goes (D49):", "",
+        *_clearance_md(res["camera"], order), "",
         "## Camera sensing", "", f"Reproduce: `{res['camera']['command']}`", "",
         *_table_body(res["camera"], ["grid", "random"], order),
         "Over all episodes, failed ones included (progress: share of the start–goal distance closed; time within "

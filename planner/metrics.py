@@ -47,8 +47,16 @@ def min_clearance(world: World, pos: np.ndarray) -> float:
     return clearance_figures(world.distance(np.asarray(pos, dtype=float)))["min"]
 
 
-def mean_clearance(world: World, pos: np.ndarray) -> float:
-    return clearance_figures(world.distance(np.asarray(pos, dtype=float)))["mean"]
+def mean_clearance(world: World, pos: np.ndarray, spacing_m: float = DTW_SPACING_M) -> float:
+    """Mean distance (m) from the flown path to an obstacle surface per metre of path: the path resampled every
+    ``spacing_m`` by arc length, as DTW is, so that how fast a stretch was flown does not weigh how near it passed
+    (a mean over the time samples counts the slow open start and goal more in a faster flight; D49)."""
+    path = resample_by_arclength(pos, spacing_m)
+    d = world.distance(path)
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    if seg.sum() <= 0.0:  # never moved: the clearance where it stood
+        return float(d.mean())
+    return float(np.sum(seg * (d[:-1] + d[1:]) / 2.0) / seg.sum())  # the trapezoid rule along the path
 
 
 def obstacle_count(world: World, pos: np.ndarray, radius_m: float = OBS_COUNT_RADIUS_M) -> int:
@@ -102,7 +110,8 @@ def episode_metrics(world: World, t: np.ndarray, pos: np.ndarray, outcome: str,
         "avg_vel_m_s": round(dist / ftime, 4) if ftime > 0 else 0.0,
         "obs_count": obstacle_count(world, pos),
         "min_clearance_m": round(clear["min"], 4),
-        "mean_clearance_m": round(clear["mean"], 4),
+        "mean_clearance_m": round(mean_clearance(world, pos), 4),
+        "mean_clearance_time_m": round(clear["mean"], 4),
         "near_time_frac": round(clear["near_frac"], 4),
         "plan_ms_mean": round(float(ms.mean()), 4) if len(ms) else 0.0,
         "plan_ms_p95": round(float(np.percentile(ms, 95)), 4) if len(ms) else 0.0,

@@ -47,6 +47,8 @@ def test_figures_recompute_from_episode_files(run):
         assert e["obs_count"] == metrics.obstacle_count(world, pos)
         assert e["min_clearance_m"] == pytest.approx(metrics.min_clearance(world, pos), abs=1e-3)
         assert e["near_time_frac"] == pytest.approx(metrics.near_time_frac(world, t, pos), abs=1e-4)
+        assert e["mean_clearance_m"] == pytest.approx(metrics.mean_clearance(world, pos), abs=1e-3)
+        assert e["mean_clearance_time_m"] == pytest.approx(float(world.distance(pos).mean()), abs=1e-3)
         assert doc["events"][-1]["kind"] == e["outcome"]
 
 

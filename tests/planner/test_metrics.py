@@ -41,3 +41,21 @@ def test_near_time_is_the_share_of_time_within_half_a_metre_of_a_surface():
     assert metrics.near_time_frac(w, t2, pos) > 2.5 * metrics.near_time_frac(w, t, pos)
     assert metrics.near_time_frac(w, t, pos + np.array([0.0, -1.0, 0.0])) == 0.0
     assert metrics.near_time_frac(w, t[:1], pos[:1]) == 0.0
+
+
+def test_mean_clearance_is_per_metre_of_path_whatever_the_speed():
+    w = World(WorldSpec("t", 0, {}, (0, 0, -1.5), (10, 0, -1.5), ((0, 10), (-2, 2)),
+                        (cylinder((5.0, 1.2), 0.2, 4.0),)))
+    x = np.linspace(0, 10, 1001)
+    pos = np.stack([x, np.zeros_like(x), np.full_like(x, -1.5)], axis=1)
+    # along the line y = 0 the surface is sqrt((x - 5)^2 + 1.2^2) - 0.2 away
+    s = np.linspace(0, 10, 100_001)
+    expect = float(np.mean(np.hypot(s - 5, 1.2) - 0.2))
+    np.testing.assert_allclose(metrics.mean_clearance(w, pos), expect, atol=2e-3)
+    # the same path flown slowly near the obstacle and fast in the open: more samples near it, same path mean
+    dense = np.concatenate([np.linspace(0, 4, 41), np.linspace(4, 6, 2001)[1:], np.linspace(6, 10, 41)[1:]])
+    slow_near = np.stack([dense, np.zeros_like(dense), np.full_like(dense, -1.5)], axis=1)
+    np.testing.assert_allclose(metrics.mean_clearance(w, slow_near), expect, atol=2e-3)
+    assert float(w.distance(slow_near).mean()) < expect - 0.5  # the per-sample mean is pulled to the obstacle
+    # a path that passes nearer has a smaller mean
+    assert metrics.mean_clearance(w, pos + np.array([0.0, 0.5, 0.0])) < expect - 0.1
