@@ -75,7 +75,8 @@ class DTPlanner:
         self._context_actions = bool(self.card.data.get("context_actions", True))
         self._warned_for: float | None = None
         self.last_reject: str | None = None
-        """Why the last plan() returned None: 'non_finite', 'too_fast', 'vertical', 'unseen' or 'unsafe'."""
+        """Why the last plan() returned None: 'non_finite', 'too_fast', 'too_sharp', 'vertical', 'unseen' or
+        'unsafe'."""
         self.last_withheld: Trajectory | None = None
         """The DT's own plan when the last plan() withheld it (the rollout turns toward it, ``look_at_withheld``)."""
         self.rtg = self.card["rtg_default"] if rtg is None else self._clamp(float(rtg))
@@ -158,7 +159,7 @@ class DTPlanner:
             self._ctx.pop()  # a bad output must not become context for the next step
             return None
         self.last_symmetry, self.last_restart, self.last_repaired, self.last_slowed = 0, False, False, False
-        if self.last_reject in ("too_fast", "vertical", "unseen", "unsafe"):
+        if self.last_reject in ("too_fast", "too_sharp", "vertical", "unseen", "unsafe"):
             retry = None
             if self.cfg.restart_withheld and len(self._ctx) > 1:
                 traj, retry = self._restart(obs, traj)
@@ -166,7 +167,7 @@ class DTPlanner:
                 retry = self._symmetric_retry(obs)
             if retry is None and self.cfg.repair_iters > 0:
                 retry = self._repair(traj, obs)
-            if retry is None and self.cfg.slow_retry and self.last_reject in ("too_fast", "unseen"):
+            if retry is None and self.cfg.slow_retry and self.last_reject in ("too_fast", "too_sharp", "unseen"):
                 retry = self._slowed(traj, obs)
             if retry is not None:
                 self.last_reject = None
@@ -203,12 +204,17 @@ class DTPlanner:
         return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), self.horizon_s, self.name)
 
     def _check(self, traj: Trajectory, obs: Observation) -> str | None:
-        """Why the plan may not fly ('non_finite', 'too_fast', 'vertical', 'unseen', 'unsafe'), or None."""
+        """Why the plan may not fly ('non_finite', 'too_fast', 'too_sharp', 'vertical', 'unseen', 'unsafe'), or
+        None."""
         if not traj.is_finite():
             return "non_finite"
         span = obs.stamp_s + np.linspace(0.0, min(self.cfg.check_s, traj.duration_s), 16)
         if np.linalg.norm(traj.sample(span, 1), axis=1).max() > self.cfg.max_speed_m_s:
             return "too_fast"
+        if self.cfg.max_acc_m_s2 > 0:  # a plan inherits the reference's acceleration: it may not exceed that
+            acc = np.linalg.norm(traj.sample(span, 2)[:, :2], axis=1)
+            if acc.max() > max(self.cfg.max_acc_m_s2, acc[0] + 1e-6):
+                return "too_sharp"
         dev = np.abs(traj.sample(span)[:, 2] - obs.goal_ned_m[2])
         if dev.max() > max(self.cfg.max_vertical_m, dev[0] + 1e-6):
             return "vertical"

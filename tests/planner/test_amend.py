@@ -1,6 +1,9 @@
-"""The shield's amendments of a withheld DT plan (planner.amend): slowed along its own path (D41)."""
+"""The shield's amendments of a withheld DT plan (planner.amend): slowed along its own path (D41); and the check
+ that withholds a plan sharper than the vehicle can fly (D50)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -68,3 +71,33 @@ def test_nothing_slowed_passes_where_the_unobserved_space_starts_at_the_vehicle(
     obs = observe([(10.25, 11.7, 9.7, 10.3)])  # straight ahead from 0.25 m on
     assert p._check(straight(obs), obs) == "unseen"
     assert p._slowed(straight(obs), obs) is None and not p.last_slowed
+
+
+def sharp(obs, end_acc: float) -> Trajectory:
+    """From the observation's state: 2 s ending 1.6 m ahead at 0.8 m/s, accelerating ``end_acc`` m/s² sideways."""
+    head = quintic.head_from_state(obs.pos_ned_m, obs.vel_ned_m_s, obs.acc_ned_m_s2)
+    end = np.asarray(obs.pos_ned_m) + np.array([1.6, 0.0, 0.0])
+    tail = quintic.solve_boundary(head, end, np.array([0.8, 0.0, 0.0]), np.array([0.0, end_acc, 0.0]), 2.0)
+    return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), 2.0, "dt")
+
+
+def test_a_plan_accelerating_harder_than_the_vehicle_can_is_withheld_as_too_sharp(model):
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    obs = observe(None)
+    loose = dict(max_speed_m_s=100.0, view_half_angle_deg=0.0, unseen_clearance_m=0.0, min_clearance_m=0.0)
+    p = DTPlanner(model[2], cfg=DTRuntimeConfig(**loose, max_acc_m_s2=3.0))
+    gentle, hard = sharp(obs, 1.0), sharp(obs, 12.0)
+    ts = obs.stamp_s + np.linspace(0.0, 1.5, 16)
+    assert np.linalg.norm(hard.sample(ts, 2)[:, :2], axis=1).max() > 3.0 > \
+        np.linalg.norm(gentle.sample(ts, 2)[:, :2], axis=1).max()
+    assert p._check(gentle, obs) is None
+    assert p._check(hard, obs) == "too_sharp"
+    off = DTPlanner(model[2], cfg=DTRuntimeConfig(**loose, max_acc_m_s2=0.0))  # 0: off
+    assert off._check(hard, obs) is None
+    # a reference already accelerating harder (it flew a sharp plan): a plan may keep to it, not exceed it
+    hot = dataclasses.replace(obs, acc_ned_m_s2=np.array([0.0, 4.0, 0.0]))
+    easing = sharp(hot, 0.0)
+    assert np.linalg.norm(easing.sample(ts, 2)[:, :2], axis=1).max() == pytest.approx(4.0, abs=1e-6)
+    assert p._check(easing, hot) is None
+    assert p._check(sharp(hot, 20.0), hot) == "too_sharp"
