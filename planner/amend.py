@@ -41,15 +41,19 @@ def slowed(traj: Trajectory, end_fraction: float) -> Trajectory:
 
 
 def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
-               refit: Callable[[np.ndarray], Trajectory], passes: Callable[[Trajectory], bool]) -> Trajectory | None:
+               refit: Callable[[np.ndarray], Trajectory], passes: Callable[[Trajectory], bool],
+               acc_weight_s2: float = 0.0) -> Trajectory | None:
     """``traj`` pushed out of the clearance floor, the first round whose plan ``passes``, or None.
 
     Each round moves every sample of the plan that lies within ``want_m`` of a known obstacle outward along the
     map's clearance gradient by the shortfall, then ``refit`` turns the samples' least-squares a3..a5 (3, 3),
     from the same start state, into a plan. The DT's intent (where it heads, how fast) is kept where the way is
-    clear; near an obstacle the plan slides along its side (docs/decisions.md D30)."""
+    clear; near an obstacle the plan slides along its side (docs/decisions.md D30). ``acc_weight_s2`` > 0 makes
+    the refit also keep the plan's acceleration small over the whole horizon (``quintic.fit_tail``): without it
+    a refit through pushed samples reaches several m/s² late in the plan (D50)."""
     seg = traj.segments[0]
     tau = np.linspace(0.0, seg.duration_s, 11)[1:]
+    acc_tau = np.linspace(0.0, seg.duration_s, 21)
     head = seg.coeffs[:, :3]
     for _ in range(rounds):
         pts = traj.sample(traj.stamp_s + tau)
@@ -59,7 +63,7 @@ def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
         if not low.any():
             break
         pts[low, :2] += ((want_m - d[low]) / norm[low])[:, None] * g[low]
-        traj = refit(quintic.fit_tail(head, tau, pts))
+        traj = refit(quintic.fit_tail(head, tau, pts, acc_weight_s2=acc_weight_s2, acc_tau=acc_tau))
         if passes(traj):
             return traj
     return None

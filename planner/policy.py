@@ -244,7 +244,7 @@ class DTPlanner:
             return None
         fixed = pushed_out(traj, LocalGrid.from_observation(obs), self.cfg.min_clearance_m + self.cfg.repair_margin_m,
                            self.cfg.repair_iters, lambda tail: self._trajectory(tail.ravel(), obs),
-                           lambda t: self._check(t, obs) is None)
+                           lambda t: self._check(t, obs) is None, self.cfg.repair_acc_weight_s2)
         self.last_repaired = fixed is not None
         return fixed
 

@@ -38,20 +38,30 @@ def from_head_tail(head: np.ndarray, tail: np.ndarray) -> np.ndarray:
 
 
 def fit_tail(head: np.ndarray, tau: np.ndarray, points: np.ndarray, weights: np.ndarray | None = None,
-             ridge: float = 1e-6) -> np.ndarray:
+             ridge: float = 1e-6, acc_weight_s2: float = 0.0, acc_tau: np.ndarray | None = None) -> np.ndarray:
     """Least-squares a3..a5 (3, 3) so that the quintic with fixed ``head`` passes near ``points`` (n, 3) at ``tau``.
 
-    ``weights`` (n,) weight each sample; a small ridge keeps the solve well posed with few samples."""
+    ``weights`` (n,) weight each sample; a small ridge keeps the solve well posed with few samples.
+    ``acc_weight_s2`` > 0 also keeps the acceleration small at ``acc_tau`` (default ``tau``): each such sample adds
+    (``acc_weight_s2`` · |p''(τ)|)² to the squared miss, so at 0.05 s² an acceleration of 1 m/s² costs as much as
+    a 5 cm miss."""
     tau = np.asarray(tau, dtype=float)
     b = basis(tau)
-    residual = np.asarray(points, float) - b[:, :3] @ np.asarray(head, float).T  # (n, 3)
+    head = np.asarray(head, float)
+    residual = np.asarray(points, float) - b[:, :3] @ head.T  # (n, 3)
     a = b[:, 3:]
     w = np.ones(len(tau)) if weights is None else np.asarray(weights, dtype=float)
     aw = a * w[:, None]
     # Scale the ridge by the column norms so that it acts alike on τ³ and τ⁵.
     gram = aw.T @ a
     gram += ridge * np.diag(np.diag(gram) + 1e-12)
-    return np.linalg.solve(gram, aw.T @ residual).T
+    rhs = aw.T @ residual
+    if acc_weight_s2 > 0.0:
+        b2 = basis(tau if acc_tau is None else np.asarray(acc_tau, dtype=float), 2)
+        a2 = acc_weight_s2 * b2[:, 3:]
+        gram += a2.T @ a2
+        rhs += a2.T @ (-acc_weight_s2 * (b2[:, :3] @ head.T))  # the head's own acceleration, to be offset
+    return np.linalg.solve(gram, rhs).T
 
 
 def solve_boundary(head: np.ndarray, end_pos: np.ndarray, end_vel: np.ndarray, end_acc: np.ndarray,

@@ -454,6 +454,16 @@ def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(mode
     end = plan.sample(np.array([2.0]))[0] - obs.pos_ned_m
     assert end[0] > 0.5 and end[1] > 0.1  # still on the way, sliding to the pillar's open (right, +y) side
     np.testing.assert_allclose(plan.state(0.0)[0], obs.pos_ned_m, atol=1e-9)  # from the reference state
+    # the refit with an acceleration weight (D50): the same way round, passing the check, a plan the vehicle can fly
+    gentle = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, repair_acc_weight_s2=0.05))
+    gentle._dt = _Ahead(gentle.norm)
+    smooth = gentle.plan(obs)
+    assert smooth is not None and gentle.last_repaired and gentle._check(smooth, obs) is None
+    fine = np.linspace(0.0, 2.0, 81)
+    peak = [np.linalg.norm(t.sample(fine, 2)[:, :2], axis=1).max() for t in (plan, smooth)]
+    assert peak[1] < min(peak[0], 3.0)
+    assert grid.distance(smooth.sample(fine)[:, :2]).min() >= p.cfg.min_clearance_m - 0.01
+    assert (smooth.sample(np.array([2.0]))[0] - obs.pos_ned_m)[1] > 0.1  # the open side, as before
 
 
 def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):

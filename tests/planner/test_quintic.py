@@ -63,3 +63,29 @@ def test_trajectory_samples_segments_in_order_and_holds_at_the_end():
     assert traj.is_finite()
     bad = Trajectory.single(0.0, np.full((3, 6), np.nan), 1.0)
     assert not bad.is_finite()
+
+
+def test_fit_tail_with_an_acceleration_weight_trades_a_little_miss_for_a_gentler_plan():
+    head = quintic.head_from_state(np.zeros(3), np.array([0.8, 0.0, 0.0]), np.zeros(3))
+    tau = np.linspace(0.2, 2.0, 10)
+    pts = np.stack([0.8 * tau, np.zeros_like(tau), np.zeros_like(tau)], axis=1)
+    pts[7:, 1] += 0.3  # the last samples pushed sideways, as a repair does
+    fine = np.linspace(0.0, 2.0, 81)
+
+    def peak_acc(tail):
+        return np.linalg.norm(quintic.evaluate(quintic.from_head_tail(head, tail), fine, 2), axis=1).max()
+
+    def miss(tail):
+        return np.linalg.norm(quintic.evaluate(quintic.from_head_tail(head, tail), tau) - pts, axis=1).max()
+
+    plain = quintic.fit_tail(head, tau, pts)
+    np.testing.assert_allclose(quintic.fit_tail(head, tau, pts, acc_weight_s2=0.0), plain)
+    gentle = quintic.fit_tail(head, tau, pts, acc_weight_s2=0.1, acc_tau=fine)
+    assert peak_acc(plain) > 3.0 and peak_acc(gentle) < 0.2 * peak_acc(plain)
+    assert miss(plain) < miss(gentle) < 0.3  # it still bends toward the pushed samples
+    # the head's own acceleration counts too: a start at 2 m/s^2 is eased off, not kept
+    hot = quintic.head_from_state(np.zeros(3), np.array([0.8, 0.0, 0.0]), np.array([0.0, 2.0, 0.0]))
+    for weight, bound in ((0.0, None), (0.3, 1.0)):
+        tail = quintic.fit_tail(hot, tau, pts, acc_weight_s2=weight, acc_tau=fine)
+        acc_end = np.linalg.norm(quintic.evaluate(quintic.from_head_tail(hot, tail), 2.0, 2)[0])
+        assert acc_end > 5.0 if bound is None else acc_end < bound
