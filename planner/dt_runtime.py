@@ -90,7 +90,7 @@ class DTRuntimeConfig:
     braking (docs/decisions.md D41). False = off."""
     repair_margin_m: float = field(default=0.05, metadata={"min": 0.0, "max": 0.5})
     """How far past ``min_clearance_m`` a repair pushes the plan's samples."""
-    repair_acc_weight_s2: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0, "off": 0.0})
+    repair_acc_weight_s2: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0, "off": 0.0})
     """The repair's refit also keeps the plan's acceleration small over its horizon, 1 m/s² weighing like a miss
     of this many metres (``quintic.fit_tail``); 0: the plain least-squares refit, whose repaired plans reached a
     median 6 m/s² late in the plan (docs/decisions.md D50)."""
