@@ -443,7 +443,7 @@ def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(mode
     off = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, repair_iters=0))
     off._dt = _Ahead(off.norm)
     assert off.plan(obs) is None and off.last_reject == "unsafe"
-    p = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False))
+    p = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, repair_acc_weight_s2=0.0))  # the plain refit
     p._dt = _Ahead(p.norm)
     plan = p.plan(obs)
     assert plan is not None and p.last_repaired and p.last_reject is None
