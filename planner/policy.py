@@ -21,10 +21,11 @@ from planner import quintic
 from planner.amend import SLOW_END_FRACTIONS, pushed_out, slowed
 from planner.card import ModelCard, load_card
 from planner.dt_runtime import DTRuntimeConfig, StallWatch
-from planner.fallback import FallbackConfig, then_stop
+from planner.fallback import FallbackConfig
 from planner.guide import guided_target
 from planner.localgrid import LocalGrid
 from planner.observation import Observation
+from planner.plan_check import why_withheld
 from planner.train_data import Normalization, symmetries, transform_actions, transform_maps, transform_xy
 from planner.trajectory import Trajectory
 
@@ -109,7 +110,6 @@ class DTPlanner:
         self._sym_latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
         self._last_latent: np.ndarray | None = None
-        self._checked_for: tuple[Trajectory, tuple[np.ndarray, np.ndarray]] | None = None
         self._flown: Trajectory | None = None  # the last plan returned (``mode_pick: continue``)
         self.last_symmetry = 0
         """Which plane symmetry gave the last plan (0: the DT as it is; see ``symmetric_retries``)."""
@@ -204,27 +204,8 @@ class DTPlanner:
         return Trajectory.single(obs.stamp_s, quintic.from_head_tail(head, tail), self.horizon_s, self.name)
 
     def _check(self, traj: Trajectory, obs: Observation) -> str | None:
-        """Why the plan may not fly ('non_finite', 'too_fast', 'too_sharp', 'vertical', 'unseen', 'unsafe'), or
-        None."""
-        if not traj.is_finite():
-            return "non_finite"
-        span = obs.stamp_s + np.linspace(0.0, min(self.cfg.check_s, traj.duration_s), 16)
-        if np.linalg.norm(traj.sample(span, 1), axis=1).max() > self.cfg.max_speed_m_s:
-            return "too_fast"
-        if self.cfg.max_acc_m_s2 > 0:  # a plan inherits the reference's acceleration: it may not exceed that
-            acc = np.linalg.norm(traj.sample(span, 2)[:, :2], axis=1)
-            if acc.max() > max(self.cfg.max_acc_m_s2, acc[0] + 1e-6):
-                return "too_sharp"
-        dev = np.abs(traj.sample(span)[:, 2] - obs.goal_ned_m[2])
-        if dev.max() > max(self.cfg.max_vertical_m, dev[0] + 1e-6):
-            return "vertical"
-        if self.cfg.view_half_angle_deg > 0 and obs.yaw_rad is not None and not self._seen(traj, obs):
-            return "unseen"
-        if self.cfg.unseen_clearance_m > 0 and not self._known(traj, obs):
-            return "unseen"
-        if self.cfg.min_clearance_m > 0 and not self._clear(traj, obs):
-            return "unsafe"
-        return None
+        """Why the plan may not fly (``planner.plan_check.why_withheld``), or None."""
+        return why_withheld(traj, obs, self.cfg, self._stop)
 
     def _restart(self, obs: Observation, withheld: Trajectory) -> tuple[Trajectory, Trajectory | None]:
         """``restart_withheld``: the context cut to its newest step. Returns (the DT's plan now, the same plan if
@@ -329,52 +310,6 @@ class DTPlanner:
         """How far from the local target the plan ends."""
         return float(np.linalg.norm(traj.sample(np.array([obs.stamp_s + traj.duration_s]))[0]
                                     - obs.local_target_ned_m))
-
-    def _checked(self, traj: Trajectory, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
-        """(times after the plan's start (n,), points (n, 3)): the plan's first ``check_s`` and the fallback's
-        stop after them; the view and the clearance checks of one plan share them."""
-        if self._checked_for is not None and self._checked_for[0] is traj:
-            return self._checked_for[1]
-        checked = then_stop(traj, obs.stamp_s, self.cfg.check_s, self._stop, 16, 8)
-        self._checked_for = (traj, checked)
-        return checked
-
-    def _seen(self, traj: Trajectory, obs: Observation) -> bool:
-        """Whether the checked points lie where the camera looks, or can look by then (``view_half_angle_deg``)."""
-        dt, pts = self._checked(traj, obs)
-        rel = pts[:, :2] - pts[0, :2]
-        far = np.hypot(rel[:, 0], rel[:, 1]) > self.cfg.view_free_m
-        if not far.any():
-            return True
-        bearing = np.arctan2(rel[far, 1], rel[far, 0])
-        off = np.abs((bearing - obs.yaw_rad + np.pi) % (2 * np.pi) - np.pi)
-        turned = self.cfg.yaw_rate_deg_s * np.maximum(dt[far] - self.cfg.view_delay_s, 0.0)
-        allowed = np.radians(self.cfg.view_half_angle_deg + turned)
-        return bool(np.all(off <= allowed))
-
-    def _known(self, traj: Trajectory, obs: Observation) -> bool:
-        """Whether the checked points past ``unseen_free_m`` keep ``unseen_clearance_m`` from unobserved space,
-        or where the start is already closer, come no closer than it."""
-        _, pts = self._checked(traj, obs)
-        grid = LocalGrid.from_observation(obs)
-        d = grid.unseen_distance(pts[:, :2])
-        if d is None:
-            return True
-        far = np.linalg.norm(pts[:, :2] - pts[0, :2], axis=1) > self.cfg.unseen_free_m
-        # Half a cell of slack: the field is that coarse (a plan from rest crosses a 0.02 m dip where the
-        # vehicle's swept cells meet the camera's cone).
-        return bool(np.all(d[far] >= min(self.cfg.unseen_clearance_m, d[0]) - 0.5 * grid.res))
-
-    def _clear(self, traj: Trajectory, obs: Observation) -> bool:
-        """Whether the plan's first ``check_s`` and the stop after them keep clear on the local map."""
-        dt, pts = self._checked(traj, obs)
-        d = LocalGrid.from_observation(obs).distance(pts[:, :2])
-        if d[0] <= 0.0:  # the map puts the vehicle inside an obstacle: no plan from here is known to be safe
-            return False
-        if d.min() >= self.cfg.min_clearance_m:
-            return True
-        late = dt >= self.cfg.recover_s - 1e-9
-        return bool(d.min() >= d[0] - self.cfg.dip_m and np.all(d[late] >= d[0] - 1e-6))
 
     def _predict(self, ctx: list | None = None) -> np.ndarray | None:
         """The DT's raw network actions for the newest step, (M, 9) most likely first (M = 1 for a one-mode

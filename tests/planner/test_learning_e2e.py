@@ -184,7 +184,7 @@ def test_collect_over_a_local_ray_instance_matches_local_workers(model, tmp_path
 
 
 def test_plan_into_a_known_obstacle_is_not_returned(model):
-    from planner import quintic
+    from planner import plan_check, quintic
     from planner.observation import ObservationConfig, build_observation
     from planner.policy import DTPlanner
     from planner.trajectory import Trajectory
@@ -202,18 +202,21 @@ def test_plan_into_a_known_obstacle_is_not_returned(model):
         head = quintic.head_from_state(pos, np.array(v, float), np.zeros(3))
         return Trajectory.single(0.0, quintic.from_head_tail(head, np.zeros((3, 3))), 2.0)
 
-    assert not p._clear(moving([1.0, 0.0, 0.0]), obs)  # into the wall within a second
-    assert p._clear(moving([-1.0, 0.0, 0.0]), obs)  # away from it
-    assert p._clear(moving([0.0, 1.0, 0.0]), obs)  # along it, 0.5 m off
+    def clear(traj, obs):
+        return plan_check.clear(plan_check.checked(traj, obs, p.cfg, p._stop), obs, p.cfg)
+
+    assert not clear(moving([1.0, 0.0, 0.0]), obs)  # into the wall within a second
+    assert clear(moving([-1.0, 0.0, 0.0]), obs)  # away from it
+    assert clear(moving([0.0, 1.0, 0.0]), obs)  # along it, 0.5 m off
 
     # Already inside the margin (0.3 m from the wall face, 0.23 m of conservative clearance): only a plan that
     # does not close in is returned.
     pos[0] = 1.40
     obs = build_observation(0.0, o_map, np.array([-3.9, -3.9, -1.9]), pos, np.zeros(3), np.zeros(3),
                             np.array([20.0, 1.0, -1.5]), cfg)
-    assert p._clear(moving([-0.5, 0.0, 0.0]), obs)  # backs off
-    assert p._clear(moving([0.0, 1.0, 0.0]), obs)  # along it: inside the margin, but not closing in
-    assert not p._clear(moving([0.01, 0.0, 0.0]), obs)  # creeps in 1.5 cm: replan by replan, the ratchet that collided
+    assert clear(moving([-0.5, 0.0, 0.0]), obs)  # backs off
+    assert clear(moving([0.0, 1.0, 0.0]), obs)  # along it: inside the margin, but not closing in
+    assert not clear(moving([0.01, 0.0, 0.0]), obs)  # creeps in 1.5 cm: replan by replan, the ratchet that collided
 
 
 def test_plan_labels_load_and_records_without_them_are_named(model, tmp_path):
