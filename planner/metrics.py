@@ -31,8 +31,9 @@ def flight_time(t: np.ndarray) -> float:
 def clearance_figures(d: np.ndarray, t: np.ndarray | None = None, radius_m: float = OBS_COUNT_RADIUS_M
                       ) -> dict[str, float]:
     """From the distances ``d`` (m) of the flown samples to an obstacle surface (``World.distance``, asked once):
-    the smallest, the mean, and given the sample times ``t`` the share of the flight's time within ``radius_m``
-    (each sample weighted by the time to the next; docs/decisions.md D41)."""
+    the smallest, the mean over the samples (a mean per second of flight; the claims' mean per metre of path is
+    :func:`mean_clearance`, D49), and given the sample times ``t`` the share of the flight's time within
+    ``radius_m`` (each sample weighted by the time to the next; docs/decisions.md D41)."""
     d = np.asarray(d, dtype=float)
     out = {"min": float(d.min()) if len(d) else float("inf"), "mean": float(np.mean(d)) if len(d) else float("inf")}
     if t is not None:
