@@ -47,7 +47,7 @@ dt:                         # the DT planner's runtime (the model itself is desc
   repair_iters: 4           # ...then push the DT's plan out of the clearance floor, up to 4 rounds (D30); 0 = off
   repair_margin_m: 0.05     #   to min_clearance_m + this
   repair_acc_weight_s2: 0.0 #   refit keeping the plan's acceleration small, 1 m/s2 ~ this many m of miss; 0 = off
-                            #   (0.05 passed its dev rule, lost one held-out goal: D50)
+                            #   (0.05 passed its dev rule, lost one held-out goal: D50; with 8 rounds, a claim: D52)
   mode_min_prob: 0.05       # several-mode models (D32): modes tried most likely first, none under this probability;
   mode_pick: likely         #   when the likeliest is withheld, the next likeliest that passes; "target": the
                             #   passing one ending nearest the local target; "continue": nearest the last plan
