@@ -94,7 +94,8 @@ class DTRuntimeConfig:
     """The repair's refit also keeps the plan's acceleration small over its horizon, 1 m/s² weighing like a miss
     of this many metres (``quintic.fit_tail``); 0: the plain least-squares refit, whose repaired plans reached a
     median 6 m/s² late in the plan (docs/decisions.md D50). Off: at 0.05 it passed its dev rule and lost one
-    held-out goal (pulled toward the DT's own acceleration instead, it lost dev goals)."""
+    held-out goal (pulled toward the DT's own acceleration instead, it lost dev goals); with ``repair_iters`` 8
+    it kept every held-out goal but lost the random clearance-trend claim (D52)."""
     mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
     """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
     plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less

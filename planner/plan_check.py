@@ -40,19 +40,16 @@ def why_withheld(traj: Trajectory, obs: Observation, cfg: DTRuntimeConfig, stop:
     dev = np.abs(traj.sample(span)[:, 2] - obs.goal_ned_m[2])
     if dev.max() > max(cfg.max_vertical_m, dev[0] + 1e-6):
         return "vertical"
-    pts: Checked | None = None
-    if cfg.view_half_angle_deg > 0 and obs.yaw_rad is not None:
-        pts = checked(traj, obs, cfg, stop)
-        if not seen(pts, obs, cfg):
-            return "unseen"
-    if cfg.unseen_clearance_m > 0:
-        pts = checked(traj, obs, cfg, stop) if pts is None else pts
-        if not known(pts, obs, cfg):
-            return "unseen"
-    if cfg.min_clearance_m > 0:
-        pts = checked(traj, obs, cfg, stop) if pts is None else pts
-        if not clear(pts, obs, cfg):
-            return "unsafe"
+    view = cfg.view_half_angle_deg > 0 and obs.yaw_rad is not None
+    if not (view or cfg.unseen_clearance_m > 0 or cfg.min_clearance_m > 0):
+        return None
+    pts = checked(traj, obs, cfg, stop)  # the three rules below share them
+    if view and not seen(pts, obs, cfg):
+        return "unseen"
+    if cfg.unseen_clearance_m > 0 and not known(pts, obs, cfg):
+        return "unseen"
+    if cfg.min_clearance_m > 0 and not clear(pts, obs, cfg):
+        return "unsafe"
     return None
 
 
