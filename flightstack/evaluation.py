@@ -90,8 +90,9 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     # Steps where the fallback flew (no_plan), that flew the DT's plan pushed out of the clearance floor
     # (repaired, D30) or its withheld plan slowed down (slowed, D41), whose local target was turned round a
     # blocked straight way (guided, D35), that flew a mode other than the DT's most likely (other_mode, D32), or
-    # whose RTG was lowered because the reference had stalled (stalled, D44).
-    for kind in ("no_plan", "repaired", "slowed", "guided", "other_mode", "stalled"):
+    # whose RTG was lowered because the reference had stalled (stalled, D44), or that flew the plan pushed out to
+    # the margin the RTG asks for (widened, D53).
+    for kind in ("no_plan", "repaired", "slowed", "guided", "other_mode", "stalled", "widened"):
         row[f"{kind}_steps"] = sum(1 for e in log.events if e["kind"] == kind)
         row[f"{kind}_frac"] = round(row[f"{kind}_steps"] / max(row["n_plans"], 1), 4)
     name = episode_name(job.suite, job.seed, job.label)
@@ -227,7 +228,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "progress_mean": round(float(np.mean([r["progress"] for r in rs])), 4),
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4)}
-        for kind in ("no_plan", "repaired", "slowed", "other_mode", "near_time"):  # over all episodes
+        for kind in ("no_plan", "repaired", "slowed", "other_mode", "near_time", "widened"):  # over all episodes
             s[f"{kind}_frac_all"] = round(float(np.mean([r[f"{kind}_frac"] for r in rs])), 4)
         for key in SUMMARY_KEYS:
             vals = [r[key] for r in ok if r.get(key) is not None]

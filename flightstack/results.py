@@ -124,14 +124,15 @@ def _rel(path: Path) -> str:
 def _progress_md(results: dict[str, Any], order: list[str]) -> list[str]:
     """Over all episodes (failed ones too): how far along the start-goal line each row got, and how."""
     lines = ["| Method | suite | episodes | success | collisions | mean progress to goal | mean distance flown (m) "
-             "| time within 0.5 m | no-plan steps | repaired plans |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| time within 0.5 m | no-plan steps | repaired plans | widened plans |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for lab in order:
         for suite, v in sorted(results["summary"].get(lab, {}).items()):
             lines.append(f"| {display_name(lab)} | {suite} | {v['episodes']} | {v['successes']} | {v['collisions']} "
                          f"| {100 * v['progress_mean']:.0f} % | {v['flight_dist_all_m']:.1f} "
                          f"| {100 * v['near_time_frac_all']:.0f} % "
-                         f"| {100 * v['no_plan_frac_all']:.0f} % | {100 * v['repaired_frac_all']:.0f} % |")
+                         f"| {100 * v['no_plan_frac_all']:.0f} % | {100 * v['repaired_frac_all']:.0f} % "
+                         f"| {100 * v.get('widened_frac_all', 0.0):.0f} % |")
     return lines
 
 
@@ -206,7 +207,8 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         "Over all episodes, failed ones included (progress: share of the start–goal distance closed; time within "
         "0.5 m: share of the flight time the vehicle centre spent within 0.5 m of an obstacle surface; no-plan: "
         "steps where the DT's plan and every retry were withheld by the plan check, and the fallback flew; "
-        "repaired: steps that flew the DT's plan pushed out of the clearance floor by the shield, D30):", "",
+        "repaired: steps that flew the DT's plan pushed out of the clearance floor by the shield, D30; widened: steps "
+        "that flew it pushed out to the wider margin the RTG asks of the shield, D53):", "",
         *_progress_md(res["camera"], order), "",
         "## Oracle sensing (ground-truth window), for comparison", "",
         "The ground-truth window fills obstacles solid and shows sides the camera never sees, so it counts several "

@@ -42,8 +42,10 @@ def slowed(traj: Trajectory, end_fraction: float) -> Trajectory:
 
 def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
                refit: Callable[[np.ndarray], Trajectory], passes: Callable[[Trajectory], bool],
-               acc_weight_s2: float = 0.0) -> Trajectory | None:
-    """``traj`` pushed out of the clearance floor, the first round whose plan ``passes``, or None.
+               acc_weight_s2: float = 0.0, whole: bool = False) -> Trajectory | None:
+    """``traj`` pushed out of the clearance floor, the first round whose plan ``passes``, or None; with ``whole``,
+    the last round whose plan passes, the rounds going on until no sample lies within ``want_m`` (the shield's
+    RTG margin, ``wide_clearance_m``: a plan that passed before it was pushed is pushed as far as it can be).
 
     Each round moves every sample of the plan that lies within ``want_m`` of a known obstacle outward along the
     map's clearance gradient by the shortfall, then ``refit`` turns the samples' least-squares a3..a5 (3, 3),
@@ -55,6 +57,7 @@ def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
     tau = np.linspace(0.0, seg.duration_s, 11)[1:]
     acc_tau = np.linspace(0.0, seg.duration_s, 21)
     head = seg.coeffs[:, :3]
+    best = None
     for _ in range(rounds):
         pts = traj.sample(traj.stamp_s + tau)
         d, g = grid.distance_gradient(pts[:, :2])
@@ -65,5 +68,7 @@ def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
         pts[low, :2] += ((want_m - d[low]) / norm[low])[:, None] * g[low]
         traj = refit(quintic.fit_tail(head, tau, pts, acc_weight_s2=acc_weight_s2, acc_tau=acc_tau))
         if passes(traj):
-            return traj
-    return None
+            if not whole:
+                return traj
+            best = traj
+    return best

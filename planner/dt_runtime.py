@@ -96,6 +96,16 @@ class DTRuntimeConfig:
     median 6 m/s² late in the plan (docs/decisions.md D50). Off: at 0.05 it passed its dev rule and lost one
     held-out goal (pulled toward the DT's own acceleration instead, it lost dev goals); with ``repair_iters`` 8
     it kept every held-out goal but lost the random clearance-trend claim (D52)."""
+    wide_clearance_m: float = field(default=0.0, metadata={"min": 0.0, "max": 2.0, "off": 0.0})
+    """The shield's margin follows the RTG: at an RTG of ``wide_full_rtg`` or below, every plan about to fly that
+    comes closer than this to a known obstacle within its horizon is pushed out to it (the repair's push-out,
+    ``repair_iters`` rounds), narrowing linearly to the repair's floor (``min_clearance_m`` + ``repair_margin_m``)
+    at ``wide_none_rtg``; the pushed plan flies if it passes the whole check, else the plan as it was. The knob
+    that asks the DT for safe flight then also widens the shield (docs/decisions.md D53). 0 = off."""
+    wide_full_rtg: float = 9.5
+    """The RTG at and below which the whole ``wide_clearance_m`` applies (the model's RTG units)."""
+    wide_none_rtg: float = 16.5
+    """The RTG at and above which the shield keeps only its usual floor."""
     mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
     """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
     plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less
@@ -137,6 +147,18 @@ class DTRuntimeConfig:
     failed its rule, D44)."""
     stall_s: float = field(default=4.0, metadata={"min": 0.5})
     stall_rtg: float = 2.0
+
+
+def wide_margin_m(cfg: DTRuntimeConfig, rtg: float) -> float:
+    """The clearance ``wide_clearance_m`` asks of a plan flown at ``rtg``; 0 where it asks no more than the
+    repair's floor (or is off)."""
+    floor = cfg.min_clearance_m + cfg.repair_margin_m
+    if cfg.wide_clearance_m <= floor or cfg.min_clearance_m <= 0:
+        return 0.0
+    lo, hi = cfg.wide_full_rtg, cfg.wide_none_rtg
+    share = 1.0 if hi <= lo else float(np.clip((hi - rtg) / (hi - lo), 0.0, 1.0))
+    want = floor + share * (cfg.wide_clearance_m - floor)
+    return want if want > floor + 1e-9 else 0.0
 
 
 class StallWatch:

@@ -20,7 +20,7 @@ import numpy as np
 from planner import quintic
 from planner.amend import SLOW_END_FRACTIONS, pushed_out, slowed
 from planner.card import ModelCard, load_card
-from planner.dt_runtime import DTRuntimeConfig, StallWatch
+from planner.dt_runtime import DTRuntimeConfig, StallWatch, wide_margin_m
 from planner.fallback import FallbackConfig
 from planner.guide import guided_target
 from planner.localgrid import LocalGrid
@@ -49,6 +49,13 @@ def normalization_from_card(card: ModelCard) -> Normalization:
     return Normalization(np.asarray(card["target_norm"]["mean"], float), np.asarray(card["target_norm"]["std"], float),
                          float(card["action_norm"]["length_m"]), np.asarray(card["action_norm"]["scale"], float),
                          float(card["action_norm"]["horizon_s"]), float(card["rtg_scale"]), float(card["rtg_norm"]))
+
+
+WIDE_KEEP_PROGRESS = 0.75
+"""A plan widened to the RTG's margin (``wide_clearance_m``) must still close this share of the distance the DT's
+own plan closes toward the local target, by its end and by ``WIDE_FIRST_S``."""
+WIDE_FIRST_S = 0.5
+"""The plan period (2 Hz): all of a plan that flies before the next replaces it."""
 
 
 class DTPlanner:
@@ -119,6 +126,8 @@ class DTPlanner:
         """Whether the last plan was the DT's pushed out of the clearance floor (``repair_iters``)."""
         self.last_slowed = False
         """Whether the last plan was the DT's withheld one flown slowing down (``slow_retry``)."""
+        self.last_widened = False
+        """Whether the last plan was pushed out to the margin the RTG asks for (``wide_clearance_m``)."""
         self.last_guided = False
         """Whether the last step's local target was turned round a blocked straight way (``guide_clearance_m``)."""
         self.last_mode = 0
@@ -159,6 +168,7 @@ class DTPlanner:
             self._ctx.pop()  # a bad output must not become context for the next step
             return None
         self.last_symmetry, self.last_restart, self.last_repaired, self.last_slowed = 0, False, False, False
+        self.last_widened = False
         if self.last_reject in ("too_fast", "too_sharp", "vertical", "unseen", "unsafe"):
             retry = None
             if self.cfg.restart_withheld and len(self._ctx) > 1:
@@ -171,9 +181,9 @@ class DTPlanner:
                 retry = self._slowed(traj, obs)
             if retry is not None:
                 self.last_reject = None
-                self._flown = retry
-                return retry
-        self._flown = None if self.last_reject else traj
+                self._flown = self._widened(retry, obs)
+                return self._flown
+        self._flown = None if self.last_reject else self._widened(traj, obs)
         self.last_withheld = traj if self.last_reject else None
         return self._flown
 
@@ -228,6 +238,34 @@ class DTPlanner:
                            lambda t: self._check(t, obs) is None, self.cfg.repair_acc_weight_s2)
         self.last_repaired = fixed is not None
         return fixed
+
+    def _widened(self, traj: Trajectory, obs: Observation) -> Trajectory:
+        """``wide_clearance_m``: the plan about to fly pushed out to the margin the RTG asks for, where it comes
+        closer, as far as the pushed plan passes the whole check and still makes ``WIDE_KEEP_PROGRESS`` of the
+        plan's way toward the local target; else the plan as it is. Without the second condition a vehicle
+        between two obstacles nearer together than twice the margin was pushed back at every step and never
+        got through (dev flights, docs/decisions.md D53)."""
+        want = wide_margin_m(self.cfg, self.rtg)
+        if want <= 0 or self.cfg.repair_iters <= 0:
+            return traj
+        at = obs.stamp_s + np.array([WIDE_FIRST_S, traj.duration_s])
+        target = np.asarray(obs.local_target_ned_m, dtype=float)
+        start = float(np.linalg.norm(target - np.asarray(obs.pos_ned_m)))
+
+        def gains(t: Trajectory) -> np.ndarray:
+            return start - np.linalg.norm(t.sample(at) - target, axis=1)
+
+        own = gains(traj)
+        least = own - (1.0 - WIDE_KEEP_PROGRESS) * np.maximum(own, 0.0)
+
+        def passes(t: Trajectory) -> bool:
+            return bool(np.all(gains(t) >= least - 1e-9)) and self._check(t, obs) is None
+
+        wide = pushed_out(traj, LocalGrid.from_observation(obs), want, self.cfg.repair_iters,
+                          lambda tail: self._trajectory(tail.ravel(), obs), passes, self.cfg.repair_acc_weight_s2,
+                          whole=True)
+        self.last_widened = wide is not None
+        return traj if wide is None else wide
 
     def _slowed(self, traj: Trajectory, obs: Observation) -> Trajectory | None:
         """``slow_retry``: the withheld plan along its own path, slowing down, the first retime that passes."""

@@ -147,6 +147,8 @@ class Flight:
                 log.event(state.stamp_s, "repaired")
             if getattr(planner, "last_slowed", False):
                 log.event(state.stamp_s, "slowed")
+            if getattr(planner, "last_widened", False):
+                log.event(state.stamp_s, "widened")
             if getattr(planner, "last_mode", 0):
                 log.event(state.stamp_s, "other_mode", rank=int(planner.last_mode))
         if getattr(planner, "last_guided", False):

@@ -42,6 +42,10 @@ class ScheduledRTG:
         return self.inner.last_slowed
 
     @property
+    def last_widened(self) -> bool:
+        return self.inner.last_widened
+
+    @property
     def last_guided(self) -> bool:
         return self.inner.last_guided
 

@@ -469,6 +469,53 @@ def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(mode
     assert (smooth.sample(np.array([2.0]))[0] - obs.pos_ned_m)[1] > 0.1  # the open side, as before
 
 
+def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_efficient_end(model):
+    import dataclasses
+
+    from planner.dt_runtime import wide_margin_m
+    from planner.localgrid import LocalGrid
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    _, _, out = model
+    cfg = ObservationConfig()
+    o_map = np.zeros(cfg.shape, np.uint8)
+    # A pillar of radius 0.3 m beside the way: straight on (+x, 1 m in 2 s) passes 0.5 m from its surface.
+    origin = np.array([-3.9, -3.9, -1.9])
+    cells = np.argwhere(np.ones(cfg.shape[:2], bool))
+    centres = origin[:2] + (cells + 0.5) * cfg.res_m
+    o_map[tuple(cells[np.hypot(centres[:, 0] - 1.85, centres[:, 1] - 0.25) <= 0.3].T)] = 1
+    obs = _rest_obs(o_map, (1.05, 1.05, -1.5))
+    grid = LocalGrid.from_observation(obs)
+    fine = np.linspace(0.0, 2.0, 81)
+    plans = {}
+    for wide in (0.0, 0.8):
+        p = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, wide_clearance_m=wide))
+        lo, hi = p.card.rtg_range
+        p.cfg = dataclasses.replace(p.cfg, wide_full_rtg=lo, wide_none_rtg=hi)
+        p._dt = _Ahead(p.norm)
+        for rtg in (lo, hi):
+            p.reset(obs.goal_ned_m)
+            p.set_rtg(rtg)
+            plan = p.plan(obs)
+            assert plan is not None and p.last_reject is None and p._check(plan, obs) is None
+            plans[wide, rtg == lo] = plan, p.last_widened
+    near = {k: grid.distance(v[0].sample(fine)[:, :2]).min() for k, v in plans.items()}
+    assert near[0.0, True] == pytest.approx(0.5, abs=0.06)  # off: the DT's plan as it is
+    assert not any(w for (wide, _), (_, w) in plans.items() if wide == 0.0)
+    widened, flag = plans[0.8, True]
+    assert flag and near[0.8, True] >= 0.7  # the safe end: pushed out toward 0.8 m, away from the pillar
+    assert (widened.sample(np.array([2.0]))[0] - obs.pos_ned_m)[0] > 0.5  # still on its way
+    np.testing.assert_allclose(widened.state(0.0)[0], obs.pos_ned_m, atol=1e-9)  # from the reference state
+    same, flag = plans[0.8, False]  # the efficient end: the usual floor only, the DT's plan flies as it is
+    assert not flag
+    np.testing.assert_allclose(same.sample(fine), plans[0.0, False][0].sample(fine), atol=1e-12)
+    mid = DTRuntimeConfig(wide_clearance_m=0.8, wide_full_rtg=9.5, wide_none_rtg=16.5)
+    assert wide_margin_m(mid, 9.0) == pytest.approx(0.8) and wide_margin_m(mid, 16.5) == 0.0
+    assert wide_margin_m(mid, 13.0) == pytest.approx(0.35 + 0.45 * 0.5)
+    assert wide_margin_m(DTRuntimeConfig(), 0.0) == 0.0  # off by default
+
+
 def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):
     import dataclasses
 
