@@ -106,6 +106,9 @@ class DTRuntimeConfig:
     """The RTG at and below which the whole ``wide_clearance_m`` applies (the model's RTG units)."""
     wide_none_rtg: float = 16.5
     """The RTG at and above which the shield keeps only its usual floor."""
+    wide_guide: bool = False
+    """The guide's clearance (``guide_clearance_m``) follows the same margin: the way round it shows the DT keeps
+    what the RTG asks of the shield, as the medial expert's way keeps its inflation. False = off."""
     mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
     """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
     plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less

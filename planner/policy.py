@@ -193,7 +193,10 @@ class DTPlanner:
         self.last_guided = False
         if self.cfg.guide_clearance_m <= 0:
             return obs
-        target = guided_target(obs, self.cfg.guide_clearance_m)
+        clearance = self.cfg.guide_clearance_m
+        if self.cfg.wide_guide:
+            clearance = max(clearance, wide_margin_m(self.cfg, self.rtg))
+        target = guided_target(obs, clearance)
         if target is None:
             return obs
         self.last_guided = True
