@@ -510,6 +510,16 @@ def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_e
     same, flag = plans[0.8, False]  # the efficient end: the usual floor only, the DT's plan flies as it is
     assert not flag
     np.testing.assert_allclose(same.sample(fine), plans[0.0, False][0].sample(fine), atol=1e-12)
+    # wide_guide: the guide keeps the same margin; the straight way, 0.5 m from the pillar, is turned at the safe end
+    guided = {}
+    for rtg in (lo, hi):
+        g = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, wide_clearance_m=0.8, wide_guide=True,
+                                               wide_full_rtg=lo, wide_none_rtg=hi))
+        g._dt = _Ahead(g.norm)
+        g.set_rtg(rtg)
+        assert g.plan(obs) is not None
+        guided[rtg == lo] = g.last_guided
+    assert guided == {True: True, False: False}
     mid = DTRuntimeConfig(wide_clearance_m=0.8, wide_full_rtg=9.5, wide_none_rtg=16.5)
     assert wide_margin_m(mid, 9.0) == pytest.approx(0.8) and wide_margin_m(mid, 16.5) == 0.0
     assert wide_margin_m(mid, 13.0) == pytest.approx(0.35 + 0.45 * 0.5)
