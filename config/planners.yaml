@@ -52,6 +52,7 @@ dt:                         # the DT planner's runtime (the model itself is desc
   wide_full_rtg: 9.5        #   pushed out to this clearance where it comes closer (and still passes the check),
   wide_none_rtg: 16.5       #   narrowing to the repair's floor at wide_none_rtg (D53); 0 = off
   wide_guide: false         #   the guide's clearance follows the same margin
+  wide_guide_weight: 0.0    #   the guide's way round prefers the wider way, up to this much per metre, within it
   mode_min_prob: 0.05       # several-mode models (D32): modes tried most likely first, none under this probability;
   mode_pick: likely         #   when the likeliest is withheld, the next likeliest that passes; "target": the
                             #   passing one ending nearest the local target; "continue": nearest the last plan

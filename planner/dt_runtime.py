@@ -108,7 +108,12 @@ class DTRuntimeConfig:
     """The RTG at and above which the shield keeps only its usual floor."""
     wide_guide: bool = False
     """The guide's clearance (``guide_clearance_m``) follows the same margin: the way round it shows the DT keeps
-    what the RTG asks of the shield, as the medial expert's way keeps its inflation. False = off."""
+    what the RTG asks of the shield, as the medial expert's way keeps its inflation. False = off (in the random
+    worlds' gaps it found no way round, D53)."""
+    wide_guide_weight: float = field(default=0.0, metadata={"min": 0.0, "off": 0.0})
+    """The guide's way round prefers the wider of two ways nearly as long: each metre of it costs up to this much
+    more the nearer it lies to an obstacle within the margin the RTG asks for (``wide_margin_m``), while the
+    guide's clearance stays ``guide_clearance_m``. 0 = off."""
     mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
     """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
     plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less

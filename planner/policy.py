@@ -193,10 +193,10 @@ class DTPlanner:
         self.last_guided = False
         if self.cfg.guide_clearance_m <= 0:
             return obs
-        clearance = self.cfg.guide_clearance_m
+        clearance, want = self.cfg.guide_clearance_m, wide_margin_m(self.cfg, self.rtg)
         if self.cfg.wide_guide:
-            clearance = max(clearance, wide_margin_m(self.cfg, self.rtg))
-        target = guided_target(obs, clearance)
+            clearance = max(clearance, want)
+        target = guided_target(obs, clearance, prefer_m=want, prefer_weight=self.cfg.wide_guide_weight)
         if target is None:
             return obs
         self.last_guided = True
