@@ -48,11 +48,11 @@ dt:                         # the DT planner's runtime (the model itself is desc
   repair_margin_m: 0.05     #   to min_clearance_m + this
   repair_acc_weight_s2: 0.0 #   refit keeping the plan's acceleration small, 1 m/s2 ~ this many m of miss; 0 = off
                             #   (0.05 passed its dev rule, lost one held-out goal: D50; with 8 rounds, a claim: D52)
-  wide_clearance_m: 0.0     # the shield's margin follows the RTG: at RTG <= wide_full_rtg every plan about to fly is
-  wide_full_rtg: 9.5        #   pushed out to this clearance where it comes closer (and still passes the check),
-  wide_none_rtg: 16.5       #   narrowing to the repair's floor at wide_none_rtg (D53); 0 = off
-  wide_guide: false         #   the guide's clearance follows the same margin
-  wide_guide_weight: 0.0    #   the guide's way round prefers the wider way, up to this much per metre, within it
+  wide_clearance_m: 0.6     # the shield's margin follows the RTG: at RTG <= wide_full_rtg every plan about to fly is
+  wide_full_rtg: 9.5        #   pushed out to this clearance where it comes closer (and still passes the check and
+  wide_none_rtg: 16.5       #   keeps its way), narrowing to the repair's floor at wide_none_rtg (D53); 0 = off
+  wide_guide: false         #   the guide's clearance follows the same margin (off: no way through random gaps)
+  wide_guide_weight: 2.0    #   the guide's way round prefers the wider way, up to 2 more per metre within it
   mode_min_prob: 0.05       # several-mode models (D32): modes tried most likely first, none under this probability;
   mode_pick: likely         #   when the likeliest is withheld, the next likeliest that passes; "target": the
                             #   passing one ending nearest the local target; "continue": nearest the last plan

@@ -96,12 +96,14 @@ class DTRuntimeConfig:
     median 6 m/s² late in the plan (docs/decisions.md D50). Off: at 0.05 it passed its dev rule and lost one
     held-out goal (pulled toward the DT's own acceleration instead, it lost dev goals); with ``repair_iters`` 8
     it kept every held-out goal but lost the random clearance-trend claim (D52)."""
-    wide_clearance_m: float = field(default=0.0, metadata={"min": 0.0, "max": 2.0, "off": 0.0})
+    wide_clearance_m: float = field(default=0.6, metadata={"min": 0.0, "max": 2.0, "off": 0.0})
     """The shield's margin follows the RTG: at an RTG of ``wide_full_rtg`` or below, every plan about to fly that
     comes closer than this to a known obstacle within its horizon is pushed out to it (the repair's push-out,
     ``repair_iters`` rounds), narrowing linearly to the repair's floor (``min_clearance_m`` + ``repair_margin_m``)
     at ``wide_none_rtg``; the pushed plan flies if it passes the whole check, else the plan as it was. The knob
-    that asks the DT for safe flight then also widens the shield (docs/decisions.md D53). 0 = off."""
+    that asks the DT for safe flight then also widens the shield (docs/decisions.md D53). 0 = off. The default
+    since D53, with ``wide_guide_weight``: held-out random safe-end obstacle count 3.2 (EGO-style 3.7; 10.8
+    without), grid safe-end DTW 0.48 (0.74 without; EGO-style 0.22)."""
     wide_full_rtg: float = 9.5
     """The RTG at and below which the whole ``wide_clearance_m`` applies (the model's RTG units)."""
     wide_none_rtg: float = 16.5
@@ -110,10 +112,11 @@ class DTRuntimeConfig:
     """The guide's clearance (``guide_clearance_m``) follows the same margin: the way round it shows the DT keeps
     what the RTG asks of the shield, as the medial expert's way keeps its inflation. False = off (in the random
     worlds' gaps it found no way round, D53)."""
-    wide_guide_weight: float = field(default=0.0, metadata={"min": 0.0, "off": 0.0})
+    wide_guide_weight: float = field(default=2.0, metadata={"min": 0.0, "off": 0.0})
     """The guide's way round prefers the wider of two ways nearly as long: each metre of it costs up to this much
     more the nearer it lies to an obstacle within the margin the RTG asks for (``wide_margin_m``), while the
-    guide's clearance stays ``guide_clearance_m``. 0 = off."""
+    guide's clearance stays ``guide_clearance_m``. Without it the widened flights took the other way round a block
+    where the two are near ties, farther from the medial expert's (D53). 0 = off."""
     mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
     """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
     plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less

@@ -523,7 +523,8 @@ def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_e
     mid = DTRuntimeConfig(wide_clearance_m=0.8, wide_full_rtg=9.5, wide_none_rtg=16.5)
     assert wide_margin_m(mid, 9.0) == pytest.approx(0.8) and wide_margin_m(mid, 16.5) == 0.0
     assert wide_margin_m(mid, 13.0) == pytest.approx(0.35 + 0.45 * 0.5)
-    assert wide_margin_m(DTRuntimeConfig(), 0.0) == 0.0  # off by default
+    assert wide_margin_m(DTRuntimeConfig(wide_clearance_m=0.0), 0.0) == 0.0  # 0 is off
+    assert wide_margin_m(DTRuntimeConfig(min_clearance_m=0.0), 0.0) == 0.0  # and so with the clearance check off
 
 
 def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):
