@@ -100,7 +100,8 @@ class DTRuntimeConfig:
     """The shield's margin follows the RTG: at an RTG of ``wide_full_rtg`` or below, every plan about to fly that
     comes closer than this to a known obstacle within its horizon is pushed out to it (the repair's push-out,
     ``repair_iters`` rounds), narrowing linearly to the repair's floor (``min_clearance_m`` + ``repair_margin_m``)
-    at ``wide_none_rtg``; the pushed plan flies if it passes the whole check, else the plan as it was. The knob
+    at ``wide_none_rtg``; the pushed plan flies if it passes the whole check and keeps most of the plan's way
+    toward the local target (``planner.policy.WIDE_KEEP_PROGRESS``), else the plan as it was. The knob
     that asks the DT for safe flight then also widens the shield (docs/decisions.md D53). 0 = off. The default
     since D53, with ``wide_guide_weight``: held-out random safe-end obstacle count 3.2 (EGO-style 3.7; 10.8
     without), grid safe-end DTW 0.48 (0.74 without; EGO-style 0.22)."""

@@ -35,9 +35,8 @@ def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0, pre
     already inside that margin finds its way out; occupied cells are impassable. With ``prefer_m`` and
     ``prefer_weight`` each metre also costs up to ``prefer_weight`` more the closer it lies to an obstacle within
     ``prefer_m``, so that of two ways round nearly as long the wider is taken (the DT's ``wide_guide_weight``).
-    The new target lies toward the
-    farthest vertex of that path, within the target's distance, that the vehicle sees in a straight line, at the
-    target's distance (or less, to stay inside the window) and height."""
+    The new target lies toward the farthest vertex of that path, within the target's distance, that the vehicle
+    sees in a straight line, at the target's distance (or less, to stay inside the window) and height."""
     grid = LocalGrid.from_observation(obs)
     pos = np.asarray(obs.pos_ned_m, dtype=float)
     target = np.asarray(obs.local_target_ned_m, dtype=float)
