@@ -132,7 +132,7 @@ def _progress_md(results: dict[str, Any], order: list[str]) -> list[str]:
                          f"| {100 * v['progress_mean']:.0f} % | {v['flight_dist_all_m']:.1f} "
                          f"| {100 * v['near_time_frac_all']:.0f} % "
                          f"| {100 * v['no_plan_frac_all']:.0f} % | {100 * v['repaired_frac_all']:.0f} % "
-                         f"| {100 * v.get('widened_frac_all', 0.0):.0f} % |")
+                         f"| {100 * v['widened_frac_all']:.0f} % |")
     return lines
 
 

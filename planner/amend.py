@@ -44,8 +44,9 @@ def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
                refit: Callable[[np.ndarray], Trajectory], passes: Callable[[Trajectory], bool],
                acc_weight_s2: float = 0.0, whole: bool = False) -> Trajectory | None:
     """``traj`` pushed out of the clearance floor, the first round whose plan ``passes``, or None; with ``whole``,
-    the last round whose plan passes, the rounds going on until no sample lies within ``want_m`` (the shield's
-    RTG margin, ``wide_clearance_m``: a plan that passed before it was pushed is pushed as far as it can be).
+    the rounds go on (all ``rounds`` of them, or until no sample lies within ``want_m``) and the last round whose
+    plan passed is returned (the shield's RTG margin, ``wide_clearance_m``: a plan that passed before it was
+    pushed is pushed as far as it can be).
 
     Each round moves every sample of the plan that lies within ``want_m`` of a known obstacle outward along the
     map's clearance gradient by the shortfall, then ``refit`` turns the samples' least-squares a3..a5 (3, 3),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import os
 from collections import deque
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -236,11 +237,18 @@ class DTPlanner:
         """``repair_iters``: the DT's withheld plan pushed out of the clearance floor (``planner.amend``), or None."""
         if self.cfg.min_clearance_m <= 0:
             return None
-        fixed = pushed_out(traj, LocalGrid.from_observation(obs), self.cfg.min_clearance_m + self.cfg.repair_margin_m,
-                           self.cfg.repair_iters, lambda tail: self._trajectory(tail.ravel(), obs),
-                           lambda t: self._check(t, obs) is None, self.cfg.repair_acc_weight_s2)
+        fixed = self._pushed(traj, obs, self.cfg.min_clearance_m + self.cfg.repair_margin_m,
+                             lambda t: self._check(t, obs) is None)
         self.last_repaired = fixed is not None
         return fixed
+
+    def _pushed(self, traj: Trajectory, obs: Observation, want_m: float, passes: Callable[[Trajectory], bool],
+                whole: bool = False) -> Trajectory | None:
+        """The plan pushed out to ``want_m`` by the shield's push-out (``planner.amend.pushed_out``), refit from
+        the observation's reference state, ``repair_iters`` rounds."""
+        return pushed_out(traj, LocalGrid.from_observation(obs), want_m, self.cfg.repair_iters,
+                          lambda tail: self._trajectory(tail.ravel(), obs), passes, self.cfg.repair_acc_weight_s2,
+                          whole=whole)
 
     def _widened(self, traj: Trajectory, obs: Observation) -> Trajectory:
         """``wide_clearance_m``: the plan about to fly pushed out to the margin the RTG asks for, where it comes
@@ -264,9 +272,7 @@ class DTPlanner:
         def passes(t: Trajectory) -> bool:
             return bool(np.all(gains(t) >= least - 1e-9)) and self._check(t, obs) is None
 
-        wide = pushed_out(traj, LocalGrid.from_observation(obs), want, self.cfg.repair_iters,
-                          lambda tail: self._trajectory(tail.ravel(), obs), passes, self.cfg.repair_acc_weight_s2,
-                          whole=True)
+        wide = self._pushed(traj, obs, want, passes, whole=True)
         self.last_widened = wide is not None
         return traj if wide is None else wide
 
