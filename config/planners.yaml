@@ -46,7 +46,6 @@ dt:                         # the DT planner's runtime (the model itself is desc
   symmetric_retries: true   # ...then ask under the 7 other plane symmetries (D23)...
   repair_iters: 4           # ...then push the DT's plan out of the clearance floor, up to 4 rounds (D30); 0 = off
   repair_margin_m: 0.05     #   to min_clearance_m + this
-  repair_unseen: false      #   and out of the unseen floor too (D54)
   repair_acc_weight_s2: 0.0 #   refit keeping the plan's acceleration small, 1 m/s2 ~ this many m of miss; 0 = off
                             #   (0.05 passed its dev rule, lost one held-out goal: D50; with 8 rounds, a claim: D52)
   wide_clearance_m: 0.6     # the shield's margin follows the RTG: at RTG <= wide_full_rtg every plan about to fly is

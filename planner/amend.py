@@ -42,7 +42,7 @@ def slowed(traj: Trajectory, end_fraction: float) -> Trajectory:
 
 def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
                refit: Callable[[np.ndarray], Trajectory], passes: Callable[[Trajectory], bool],
-               acc_weight_s2: float = 0.0, whole: bool = False, unseen_m: float = 0.0) -> Trajectory | None:
+               acc_weight_s2: float = 0.0, whole: bool = False) -> Trajectory | None:
     """``traj`` pushed out of the clearance floor, the first round whose plan ``passes``, or None; with ``whole``,
     the rounds go on (all ``rounds`` of them, or until no sample lies within ``want_m``) and the last round whose
     plan passed is returned (the shield's RTG margin, ``wide_clearance_m``: a plan that passed before it was
@@ -53,35 +53,20 @@ def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
     from the same start state, into a plan. The DT's intent (where it heads, how fast) is kept where the way is
     clear; near an obstacle the plan slides along its side (docs/decisions.md D30). ``acc_weight_s2`` > 0 makes
     the refit also keep the plan's acceleration small over the whole horizon (``quintic.fit_tail``): without it
-    a refit through pushed samples reaches several m/s² late in the plan (D50). ``unseen_m`` > 0: each round
-    also moves the samples that lie within it of space the camera has not observed away from that space, by the
-    shortfall, no farther than the plan's start lies from it (the ``unseen`` rule's floor; ``repair_unseen``)."""
+    a refit through pushed samples reaches several m/s² late in the plan (D50)."""
     seg = traj.segments[0]
     tau = np.linspace(0.0, seg.duration_s, 11)[1:]
     acc_tau = np.linspace(0.0, seg.duration_s, 21)
     head = seg.coeffs[:, :3]
     best = None
-    floor_u = 0.0
-    if unseen_m > 0:
-        start = grid.unseen_distance(traj.sample(np.array([traj.stamp_s]))[:, :2])
-        floor_u = 0.0 if start is None else min(unseen_m, float(start[0]))
     for _ in range(rounds):
         pts = traj.sample(traj.stamp_s + tau)
         d, g = grid.distance_gradient(pts[:, :2])
         norm = np.linalg.norm(g, axis=1)
         low = (d < want_m) & (norm > 1e-6)
-        push = np.zeros((len(tau), 2))
-        push[low] = ((want_m - d[low]) / norm[low])[:, None] * g[low]
-        unseen = grid.unseen_distance_gradient(pts[:, :2]) if floor_u > 0 else None
-        if unseen is not None:
-            du, gu = unseen
-            nu = np.linalg.norm(gu, axis=1)
-            near = (du < floor_u) & (nu > 1e-6)
-            push[near] += ((floor_u - du[near]) / nu[near])[:, None] * gu[near]
-            low |= near
         if not low.any():
             break
-        pts[:, :2] += push
+        pts[low, :2] += ((want_m - d[low]) / norm[low])[:, None] * g[low]
         traj = refit(quintic.fit_tail(head, tau, pts, acc_weight_s2=acc_weight_s2, acc_tau=acc_tau))
         if passes(traj):
             if not whole:

@@ -90,11 +90,6 @@ class DTRuntimeConfig:
     braking (docs/decisions.md D41). False = off."""
     repair_margin_m: float = field(default=0.05, metadata={"min": 0.0, "max": 0.5})
     """How far past ``min_clearance_m`` a repair pushes the plan's samples."""
-    repair_unseen: bool = False
-    """The repair also pushes the plan's samples out of the ``unseen`` rule's floor: away from space the camera has
-    not observed, to ``unseen_clearance_m`` + ``repair_margin_m`` (no farther than the plan's start lies from it).
-    At the efficient end most plans withheld as ``unseen`` graze a pillar's unobserved back (dev worlds, D54).
-    False = off."""
     repair_acc_weight_s2: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0, "off": 0.0})
     """The repair's refit also keeps the plan's acceleration small over its horizon, 1 m/s² weighing like a miss
     of this many metres (``quintic.fit_tail``); 0: the plain least-squares refit, whose repaired plans reached a

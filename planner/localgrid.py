@@ -95,20 +95,6 @@ class LocalGrid:
         field = self.unseen_clearance
         return None if field is None else self._bilinear(field, xy)
 
-    def unseen_distance_gradient(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """:attr:`unseen_clearance` (n,) and its gradient (n, 2) at horizontal points; None where every cell is
-        known."""
-        field = self.unseen_clearance
-        if field is None:
-            return None
-        gx, gy = self._unseen_grad
-        return self._bilinear(field, xy), np.stack([self._bilinear(gx, xy), self._bilinear(gy, xy)], 1)
-
-    @cached_property
-    def _unseen_grad(self) -> tuple[np.ndarray, np.ndarray]:
-        gx, gy = np.gradient(self.unseen_clearance, self.res)
-        return gx, gy
-
     @cached_property
     def clearance_bordered(self) -> np.ndarray:
         """Like :attr:`clearance`, but the window border counts as an obstacle (for the medial axis)."""

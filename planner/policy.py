@@ -237,19 +237,18 @@ class DTPlanner:
         """``repair_iters``: the DT's withheld plan pushed out of the clearance floor (``planner.amend``), or None."""
         if self.cfg.min_clearance_m <= 0:
             return None
-        unseen = self.cfg.unseen_clearance_m + self.cfg.repair_margin_m if self.cfg.repair_unseen else 0.0
         fixed = self._pushed(traj, obs, self.cfg.min_clearance_m + self.cfg.repair_margin_m,
-                             lambda t: self._check(t, obs) is None, unseen_m=unseen)
+                             lambda t: self._check(t, obs) is None)
         self.last_repaired = fixed is not None
         return fixed
 
     def _pushed(self, traj: Trajectory, obs: Observation, want_m: float, passes: Callable[[Trajectory], bool],
-                whole: bool = False, unseen_m: float = 0.0) -> Trajectory | None:
+                whole: bool = False) -> Trajectory | None:
         """The plan pushed out to ``want_m`` by the shield's push-out (``planner.amend.pushed_out``), refit from
         the observation's reference state, ``repair_iters`` rounds."""
         return pushed_out(traj, LocalGrid.from_observation(obs), want_m, self.cfg.repair_iters,
                           lambda tail: self._trajectory(tail.ravel(), obs), passes, self.cfg.repair_acc_weight_s2,
-                          whole=whole, unseen_m=unseen_m)
+                          whole=whole)
 
     def _widened(self, traj: Trajectory, obs: Observation) -> Trajectory:
         """``wide_clearance_m``: the plan about to fly pushed out to the margin the RTG asks for, where it comes
