@@ -53,6 +53,8 @@ dt:                         # the DT planner's runtime (the model itself is desc
   wide_none_rtg: 16.5       #   keeps its way), narrowing to the repair's floor at wide_none_rtg (D53); 0 = off
   wide_guide: false         #   the guide's clearance follows the same margin (off: no way through random gaps)
   wide_guide_weight: 2.0    #   the guide's way round prefers the wider way, up to 2 more per metre within it
+  fast_target_speed_m_s: 0.0 #  the local target's speed the DT is shown at RTG >= wide_none_rtg (the data's 0.8
+                            #   at <= wide_full_rtg, linear between; D54); 0 = off
   mode_min_prob: 0.05       # several-mode models (D32): modes tried most likely first, none under this probability;
   mode_pick: likely         #   when the likeliest is withheld, the next likeliest that passes; "target": the
                             #   passing one ending nearest the local target; "continue": nearest the last plan

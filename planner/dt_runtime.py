@@ -118,6 +118,11 @@ class DTRuntimeConfig:
     more the nearer it lies to an obstacle within the margin the RTG asks for (``wide_margin_m``), while the
     guide's clearance stays ``guide_clearance_m``. Without it the widened flights took the other way round a block
     where the two are near ties, farther from the medial expert's (D53). 0 = off."""
+    fast_target_speed_m_s: float = field(default=0.0, metadata={"min": 0.0, "max": 2.0, "off": 0.0})
+    """At the efficient end the DT is shown its local target moving at this speed (the observation's target
+    velocity, ``target_speed_m_s``, 0.8 m/s as in the experts' data, scaled to it): all of it at an RTG of
+    ``wide_none_rtg`` or above, none at ``wide_full_rtg`` or below, linear between. The knob that asks for fast
+    flight then also asks the model for a faster target (docs/decisions.md D54). 0 = off."""
     mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
     """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
     plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less
@@ -161,15 +166,20 @@ class DTRuntimeConfig:
     stall_rtg: float = 2.0
 
 
+def safe_share(cfg: DTRuntimeConfig, rtg: float) -> float:
+    """How far ``rtg`` lies toward the safe end: 1 at ``wide_full_rtg`` or below, 0 at ``wide_none_rtg`` or
+    above, linear between."""
+    lo, hi = cfg.wide_full_rtg, cfg.wide_none_rtg
+    return 1.0 if hi <= lo else float(np.clip((hi - rtg) / (hi - lo), 0.0, 1.0))
+
+
 def wide_margin_m(cfg: DTRuntimeConfig, rtg: float) -> float:
     """The clearance ``wide_clearance_m`` asks of a plan flown at ``rtg``; 0 where it asks no more than the
     repair's floor (or is off)."""
     floor = cfg.min_clearance_m + cfg.repair_margin_m
     if cfg.wide_clearance_m <= floor or cfg.min_clearance_m <= 0:
         return 0.0
-    lo, hi = cfg.wide_full_rtg, cfg.wide_none_rtg
-    share = 1.0 if hi <= lo else float(np.clip((hi - rtg) / (hi - lo), 0.0, 1.0))
-    want = floor + share * (cfg.wide_clearance_m - floor)
+    want = floor + safe_share(cfg, rtg) * (cfg.wide_clearance_m - floor)
     return want if want > floor + 1e-9 else 0.0
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from planner import quintic
 from planner.amend import SLOW_END_FRACTIONS, pushed_out, slowed
 from planner.card import ModelCard, load_card
-from planner.dt_runtime import DTRuntimeConfig, StallWatch, wide_margin_m
+from planner.dt_runtime import DTRuntimeConfig, StallWatch, safe_share, wide_margin_m
 from planner.fallback import FallbackConfig
 from planner.guide import guided_target
 from planner.localgrid import LocalGrid
@@ -198,12 +198,19 @@ class DTPlanner:
         if self.cfg.wide_guide:
             clearance = max(clearance, want)
         target = guided_target(obs, clearance, prefer_m=want, prefer_weight=self.cfg.wide_guide_weight)
-        if target is None:
-            return obs
-        self.last_guided = True
+        self.last_guided = target is not None
         speed = float(np.linalg.norm(obs.target_vel_ned_m_s))
+        faster = self.cfg.fast_target_speed_m_s > 0 and speed > 0
+        if faster:
+            share = 1.0 - safe_share(self.cfg, self.rtg)
+            speed += share * (self.cfg.fast_target_speed_m_s - speed)
+        if target is None and not faster:
+            return obs
+        target = np.asarray(obs.local_target_ned_m, dtype=float) if target is None else target
         delta = target - np.asarray(obs.pos_ned_m, dtype=float)
-        guided = replace(obs, local_target_ned_m=target, target_vel_ned_m_s=delta / np.linalg.norm(delta) * speed)
+        n = float(np.linalg.norm(delta))
+        vel = delta / n * speed if n > 1e-6 else np.zeros(3)
+        guided = replace(obs, local_target_ned_m=target, target_vel_ned_m_s=vel)
         LocalGrid.carry_over(obs, guided)
         return guided
 
