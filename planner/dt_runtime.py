@@ -122,7 +122,9 @@ class DTRuntimeConfig:
     """At the efficient end the DT is shown its local target moving at this speed (the observation's target
     velocity, ``target_speed_m_s``, 0.8 m/s as in the experts' data, scaled to it): all of it at an RTG of
     ``wide_none_rtg`` or above, none at ``wide_full_rtg`` or below, linear between. The knob that asks for fast
-    flight then also asks the model for a faster target (docs/decisions.md D54). 0 = off."""
+    flight then also asks the model for a faster target (docs/decisions.md D54). 0 = off: at 1.0 it passed its
+    dev rule (dev random 16.5: 47.44 s against 50.81), but on the held-out worlds the random efficient end came out
+    slower (49.19 s against 46.05) and one random flight collided at RTG 12.3 (D54)."""
     mode_min_prob: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
     """With a several-mode model (D32), the modes are tried most likely first wherever a plan is asked for (the
     plan, the restart, each symmetric copy), and the first that passes the check flies; modes the DT gives less

@@ -527,6 +527,34 @@ def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_e
     assert wide_margin_m(DTRuntimeConfig(min_clearance_m=0.0), 0.0) == 0.0  # and so with the clearance check off
 
 
+def test_the_efficient_end_shows_the_dt_a_faster_target_and_the_safe_end_the_data_s(model):
+    import dataclasses
+
+    from planner.observation import ObservationConfig
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    _, _, out = model
+    obs = _rest_obs(np.zeros(ObservationConfig().shape, np.uint8), (1.05, 1.05, -1.5))
+    way = (obs.local_target_ned_m - obs.pos_ned_m) / np.linalg.norm(obs.local_target_ned_m - obs.pos_ned_m)
+    assert np.linalg.norm(obs.target_vel_ned_m_s) == pytest.approx(0.8)
+    shown = {}
+    for fast in (0.0, 1.2):
+        p = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, fast_target_speed_m_s=fast))
+        lo, hi = p.card.rtg_range
+        p.cfg = dataclasses.replace(p.cfg, wide_full_rtg=lo, wide_none_rtg=hi)
+        p._dt = _Ahead(p.norm)
+        for rtg in (lo, (lo + hi) / 2, hi):
+            p.reset(obs.goal_ned_m)
+            p.set_rtg(rtg)
+            assert p.plan(obs) is not None
+            shown[fast, rtg] = p._ctx[-1][5][6:9]  # the target velocity the DT was given
+    for rtg in (lo, (lo + hi) / 2, hi):  # off: the observation's 0.8 m/s toward the target at every RTG
+        np.testing.assert_allclose(shown[0.0, rtg], 0.8 * way, atol=1e-9)
+    np.testing.assert_allclose(shown[1.2, lo], 0.8 * way, atol=1e-9)  # the safe end: as in the data
+    np.testing.assert_allclose(shown[1.2, (lo + hi) / 2], 1.0 * way, atol=1e-9)
+    np.testing.assert_allclose(shown[1.2, hi], 1.2 * way, atol=1e-9)  # the efficient end: the faster target
+
+
 def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):
     import dataclasses
 
