@@ -469,9 +469,21 @@ def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(mode
     assert (smooth.sample(np.array([2.0]))[0] - obs.pos_ned_m)[1] > 0.1  # the open side, as before
 
 
-def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_efficient_end(model):
+def _ahead_over_the_card_s_range(out, **settings):
+    """A DT planner whose network always plans 1 m ahead (``_Ahead``), its safe end at the card's lowest RTG and
+    its efficient end at the highest: (planner, low, high)."""
     import dataclasses
 
+    from planner.policy import DTPlanner, DTRuntimeConfig
+
+    p = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, **settings))
+    lo, hi = p.card.rtg_range
+    p.cfg = dataclasses.replace(p.cfg, wide_full_rtg=lo, wide_none_rtg=hi)
+    p._dt = _Ahead(p.norm)
+    return p, lo, hi
+
+
+def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_efficient_end(model):
     from planner.dt_runtime import wide_margin_m
     from planner.localgrid import LocalGrid
     from planner.observation import ObservationConfig
@@ -490,10 +502,7 @@ def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_e
     fine = np.linspace(0.0, 2.0, 81)
     plans = {}
     for wide in (0.0, 0.8):
-        p = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, wide_clearance_m=wide))
-        lo, hi = p.card.rtg_range
-        p.cfg = dataclasses.replace(p.cfg, wide_full_rtg=lo, wide_none_rtg=hi)
-        p._dt = _Ahead(p.norm)
+        p, lo, hi = _ahead_over_the_card_s_range(out, wide_clearance_m=wide)
         for rtg in (lo, hi):
             p.reset(obs.goal_ned_m)
             p.set_rtg(rtg)
@@ -528,10 +537,7 @@ def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_e
 
 
 def test_the_efficient_end_shows_the_dt_a_faster_target_and_the_safe_end_the_data_s(model):
-    import dataclasses
-
     from planner.observation import ObservationConfig
-    from planner.policy import DTPlanner, DTRuntimeConfig
 
     _, _, out = model
     obs = _rest_obs(np.zeros(ObservationConfig().shape, np.uint8), (1.05, 1.05, -1.5))
@@ -539,10 +545,7 @@ def test_the_efficient_end_shows_the_dt_a_faster_target_and_the_safe_end_the_dat
     assert np.linalg.norm(obs.target_vel_ned_m_s) == pytest.approx(0.8)
     shown = {}
     for fast in (0.0, 1.2):
-        p = DTPlanner(out, cfg=DTRuntimeConfig(symmetric_retries=False, fast_target_speed_m_s=fast))
-        lo, hi = p.card.rtg_range
-        p.cfg = dataclasses.replace(p.cfg, wide_full_rtg=lo, wide_none_rtg=hi)
-        p._dt = _Ahead(p.norm)
+        p, lo, hi = _ahead_over_the_card_s_range(out, fast_target_speed_m_s=fast)
         for rtg in (lo, (lo + hi) / 2, hi):
             p.reset(obs.goal_ned_m)
             p.set_rtg(rtg)
