@@ -190,21 +190,19 @@ class DTPlanner:
 
     def _guided(self, obs: Observation) -> Observation:
         """The observation with its local target turned round what blocks the straight way
-        (``guide_clearance_m``), or as it is."""
-        self.last_guided = False
-        if self.cfg.guide_clearance_m <= 0:
-            return obs
-        clearance, want = self.cfg.guide_clearance_m, wide_margin_m(self.cfg, self.rtg)
-        if self.cfg.wide_guide:
-            clearance = max(clearance, want)
-        target = guided_target(obs, clearance, prefer_m=want, prefer_weight=self.cfg.wide_guide_weight)
+        (``guide_clearance_m``) and moving faster toward the efficient end (``fast_target_speed_m_s``), or as
+        it is."""
+        target = None
+        if self.cfg.guide_clearance_m > 0:
+            clearance, want = self.cfg.guide_clearance_m, wide_margin_m(self.cfg, self.rtg)
+            if self.cfg.wide_guide:
+                clearance = max(clearance, want)
+            target = guided_target(obs, clearance, prefer_m=want, prefer_weight=self.cfg.wide_guide_weight)
         self.last_guided = target is not None
         speed = float(np.linalg.norm(obs.target_vel_ned_m_s))
-        faster = self.cfg.fast_target_speed_m_s > 0 and speed > 0
-        if faster:
-            share = 1.0 - safe_share(self.cfg, self.rtg)
-            speed += share * (self.cfg.fast_target_speed_m_s - speed)
-        if target is None and not faster:
+        share = 1.0 - safe_share(self.cfg, self.rtg) if self.cfg.fast_target_speed_m_s > 0 and speed > 0 else 0.0
+        speed += share * (self.cfg.fast_target_speed_m_s - speed)
+        if target is None and share == 0.0:
             return obs
         target = np.asarray(obs.local_target_ned_m, dtype=float) if target is None else target
         delta = target - np.asarray(obs.pos_ned_m, dtype=float)
