@@ -79,6 +79,13 @@ class Observation:
                                self.target_vel_ned_m_s, self.acc_ned_m_s2])
 
 
+def target_velocity(pos_ned_m: np.ndarray, target_ned_m: np.ndarray, speed_m_s: float) -> np.ndarray:
+    """The target velocity of ``o_target``: ``speed_m_s`` from the position toward the local target (zero on it)."""
+    delta = np.asarray(target_ned_m, dtype=float) - np.asarray(pos_ned_m, dtype=float)
+    n = float(np.linalg.norm(delta))
+    return delta / n * speed_m_s if n > 1e-6 else np.zeros(3)
+
+
 def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                       vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray, goal_ned_m: np.ndarray,
                       cfg: ObservationConfig, yaw_rad: float | None = None,
@@ -91,9 +98,7 @@ def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.nd
             raise ValueError(f"{name} has shape {layer.shape}, o_map {o_map.shape}")
     pos = np.asarray(pos_ned_m, dtype=float)
     target = local_target(pos, goal_ned_m, cfg)
-    delta = target - pos
-    n = float(np.linalg.norm(delta))
-    target_vel = delta / n * cfg.target_speed_m_s if n > 1e-6 else np.zeros(3)
+    target_vel = target_velocity(pos, target, cfg.target_speed_m_s)
     return Observation(float(stamp_s), o_map, np.asarray(map_origin_ned_m, dtype=float), cfg.res_m, pos,
                        np.asarray(vel_ned_m_s, dtype=float), np.asarray(acc_ned_m_s2, dtype=float),
                        np.asarray(goal_ned_m, dtype=float), target, target_vel,

@@ -25,7 +25,7 @@ from planner.dt_runtime import DTRuntimeConfig, StallWatch, safe_share, wide_mar
 from planner.fallback import FallbackConfig
 from planner.guide import guided_target
 from planner.localgrid import LocalGrid
-from planner.observation import Observation
+from planner.observation import Observation, target_velocity
 from planner.plan_check import why_withheld
 from planner.train_data import Normalization, symmetries, transform_actions, transform_maps, transform_xy
 from planner.trajectory import Trajectory
@@ -205,10 +205,8 @@ class DTPlanner:
         if target is None and share == 0.0:
             return obs
         target = np.asarray(obs.local_target_ned_m, dtype=float) if target is None else target
-        delta = target - np.asarray(obs.pos_ned_m, dtype=float)
-        n = float(np.linalg.norm(delta))
-        vel = delta / n * speed if n > 1e-6 else np.zeros(3)
-        guided = replace(obs, local_target_ned_m=target, target_vel_ned_m_s=vel)
+        guided = replace(obs, local_target_ned_m=target,
+                         target_vel_ned_m_s=target_velocity(obs.pos_ned_m, target, speed))
         LocalGrid.carry_over(obs, guided)
         return guided
 
