@@ -23,13 +23,32 @@ worlds:
     min_gap_m: 0.7            # between bounding circles, wider than the vehicle (0.5 m): always passable locally
     field_margin_m: 5.0       # the field spans y in [-5, 35]: ~0.22 obstacles per square metre
 
-dynamics:                     # PX4-like multicopter position control (param names in the code)
-  rate_hz: 100.0
-  vel_max_xy_m_s: 2.0
-  acc_max_xy_m_s2: 3.0
-  jerk_max_m_s3: 20.0
-  tau_s: 0.08
+dynamics:                     # the vehicle: config/dynamics/px4_sih.yaml's, written out (a test keeps them equal;
+  rate_hz: 100.0              #   --dynamics ideal flies the tight vehicle of the earlier figures, D59)
+  pos_p_xy: 0.95              # MPC_XY_P
+  pos_p_z: 1.0                # MPC_Z_P
+  vel_p_xy: 1.8               # MPC_XY_VEL_P_ACC
+  vel_i_xy: 0.4               # MPC_XY_VEL_I_ACC
+  vel_d_xy: 0.2               # MPC_XY_VEL_D_ACC
+  vel_p_z: 4.0                # MPC_Z_VEL_P_ACC
+  vel_i_z: 2.0                # MPC_Z_VEL_I_ACC
+  vel_d_z: 0.0                # MPC_Z_VEL_D_ACC
+  vel_max_xy_m_s: 12.0        # MPC_XY_VEL_MAX
+  vel_max_z_m_s: 1.0          # MPC_Z_VEL_MAX_DN
+  acc_max_xy_m_s2: 20.0       # offboard: the tilt limit binds
+  acc_max_z_m_s2: 3.0
+  tilt_max_deg: 45.0          # MPC_TILTMAX_AIR
+  jerk_max_m_s3: 0.0          # no jerk limit in offboard
+  delay_s: 0.08               # thrust delay
+  tau_s: 0.22                 # thrust time constant
+  drag_per_s: 1.0             # SIH_KDV / SIH_MASS
+  est_pos_std_m: 0.1          # EKF2's wander from the truth (planners see the estimate, collisions the truth)
+  est_vel_std_m_s: 0.05
+  est_tau_s: 5.0
   gust_std_m_s2: 0.0
+  gust_tau_s: 1.0
+  yaw_p: 2.8                  # MC_YAW_P
+  yaw_rate_max_rad_s: 0.785   # MPC_YAWRAUTO_MAX
 
 episode:
   plan_rate_hz: 2.0           # replanning rate of every planner (the paper's 2 Hz)
@@ -52,6 +71,9 @@ episode:
   fallback:                   # safety.fallback.FallbackConfig: keep the last plan while 1 s of it is left, else brake
     keep_min_s: 1.0
     decel_m_s2: 1.5
+  setpoints:                  # control.setpoints.SetpointConfig: px4_sih's feed-forward (D59)
+    drag_ff_per_s: 1.0        # the vehicle's drag (flightstack fit-dynamics measures it)
+    lead_s: 0.1               # the plan sampled this far ahead
 
 observation:
   shape: [100, 100, 10]       # the paper's 100 x 100 x 10 local window

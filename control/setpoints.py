@@ -1,10 +1,34 @@
-"""Setpoint helpers shared by the simulated rollout and the onboard setpoint stage: where the camera looks."""
+"""Setpoint helpers shared by the simulated rollout and the onboard setpoint stage: what the vehicle is sent for a
+plan (:func:`sample`) and where the camera looks (:func:`heading`)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from planner.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class SetpointConfig:
+    """What the setpoint stage feeds forward for its vehicle. PX4's position controller has no drag
+    feed-forward, so a vehicle with drag ``k`` /s lags a moving setpoint until its integrator catches up; sending
+    ``acc + k vel`` as the acceleration setpoint cancels that, and sampling the plan ``lead_s`` ahead covers the
+    thrust response's residual delay. Both come from the vehicle: ``flightstack fit-dynamics`` measures the drag
+    from a flight log (docs/decisions.md D59). 0 / 0 sends the plan as it is."""
+
+    drag_ff_per_s: float = field(default=0.0, metadata={"min": 0.0, "max": 5.0})
+    lead_s: float = field(default=0.0, metadata={"min": 0.0, "max": 0.5})
+
+
+def sample(traj: Trajectory, t_s: np.ndarray, cfg: SetpointConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration setpoints (each (n, 3), local NED) for the times ``t_s``."""
+    ts = np.asarray(t_s, dtype=float) + cfg.lead_s
+    pos, vel, acc = traj.sample(ts, 0), traj.sample(ts, 1), traj.sample(ts, 2)
+    if cfg.drag_ff_per_s > 0.0:
+        acc = acc + cfg.drag_ff_per_s * vel
+    return pos, vel, acc
 
 
 def heading(flown: Trajectory, pos_ned_m: np.ndarray, stamp_s: float, lookahead_s: float,

@@ -106,11 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_flight_flags(sm, SENSING_NAMES)
     sm.add_argument("--out", default="runs/sim", metavar="DIR", help="output directory")
 
-    from flightstack import sim_cmds
+    from flightstack import sim_cmds, vehicle_cmd
     from flightstack.learn_cmds import add_parsers
 
     add_parsers(sub)
     sim_cmds.add_parsers(sub)
+    vehicle_cmd.add_parser(sub)
 
     rs = sub.add_parser("results", help="held-out evaluation of the DT beside the experts -> runs/results/report.md")
     _add_dt_flags(rs, "A,B,...", "comma-separated RTG values, at least two (>= 5 for the trend; default: "
@@ -212,17 +213,19 @@ def _dt_options(args: argparse.Namespace, planners: list[str], one_rtg: bool = F
 
 
 def _sim_config(args: argparse.Namespace):
-    """The sim YAML, its vehicle replaced by ``--dynamics`` where given."""
+    """The sim YAML, its vehicle (and what the setpoints feed forward for it) replaced by ``--dynamics``."""
     import dataclasses
 
     from learning.settings import load_sim_config
-    from sim.presets import load_dynamics_preset
+    from sim.presets import load_preset
 
     sim = load_sim_config(getattr(args, "sim_config", None))  # results flies config/sim.yaml's
     if args.dynamics is None:
         return sim
     try:
-        return dataclasses.replace(sim, dynamics=load_dynamics_preset(args.dynamics))
+        preset = load_preset(args.dynamics)
+        episode = dataclasses.replace(sim.episode, setpoints=preset.setpoints)
+        return dataclasses.replace(sim, dynamics=preset.dynamics, episode=episode)
     except FileNotFoundError as exc:
         raise UsageError(f"--dynamics: {exc}") from None
 
@@ -369,13 +372,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     from flightstack.learn_cmds import cmd_collect, cmd_train
     from flightstack.sim_cmds import cmd_fit_dynamics
+    from flightstack.vehicle_cmd import cmd_vehicle
 
     os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
     handlers = {"eval": cmd_eval, "sim": cmd_sim, "bench": cmd_bench, "collect": cmd_collect, "train": cmd_train,
-                "results": cmd_results, "fit-dynamics": cmd_fit_dynamics}
+                "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle}
     try:
         return handlers[args.cmd](args)
     except (UsageError, ConfigError) as exc:

@@ -25,7 +25,7 @@ def cmd_fit_dynamics(args: argparse.Namespace) -> int:
     from core.config import ConfigError
     from sim.fit import fit_dynamics, preset_yaml
     from sim.logs import LogError, read_log
-    from sim.presets import load_dynamics_preset
+    from sim.presets import load_preset
 
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -37,11 +37,11 @@ def cmd_fit_dynamics(args: argparse.Namespace) -> int:
             raise UsageError(f"--out {out}: exists and is not a file")
         check_out_dir(out.parent if str(out.parent) else Path("."), "--out")
     try:
-        base = load_dynamics_preset(args.base)
+        base_preset = load_preset(args.base)
     except ConfigError as exc:
         raise UsageError(f"--base: {exc}") from None
     try:
-        fit = fit_dynamics(read_log(args.log), base)
+        fit = fit_dynamics(read_log(args.log), base_preset.dynamics)
     except LogError as exc:
         raise UsageError(f"LOG: {exc}") from None
     report = {"log": str(args.log), "base": str(args.base), **fit.report}
@@ -52,7 +52,8 @@ def cmd_fit_dynamics(args: argparse.Namespace) -> int:
             f"Fitted by `flightstack fit-dynamics {args.log} --base {args.base}`: tau_s {f['tau_s']}, delay_s "
             f"{f['delay_s']}, drag_per_s {f['drag_per_s']}\nfrom {fit.report['duration_s']} s of log; the "
             f"controller gains and limits are {args.base}'s. Velocity RMS of the fit against the log: "
-            f"{fit.report['fit_vs_log']['vel_rms_m_s']} m/s.")))
+            f"{fit.report['fit_vs_log']['vel_rms_m_s']} m/s. The setpoints feed the fitted drag forward with "
+            f"{args.base}'s lead."), base_preset.setpoints))
         report["preset"] = str(out)
     print(json.dumps(report, indent=2))
     return 0

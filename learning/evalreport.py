@@ -38,9 +38,10 @@ def render_table(summary: dict[str, Any], suites: list[str], order: list[str], c
         lines += [f"Reproduce: `{command}`", ""]
     lines += ["Flight Dist, Avg Vel, Flight Time and Safety are means over the successful episodes (as the paper "
               "averages flights); Success and Collisions count all episodes; Min Clear. is the smallest distance "
-              "from the vehicle centre to an obstacle surface in any episode. Safety is the DTW error against the "
-              "medial-axis flight on grid worlds and the number of distinct obstacles within 0.5 m on random "
-              "worlds.", ""]
+              "from the vehicle centre to an obstacle surface in any episode; Track p99 is the 99th percentile of "
+              "the true vehicle's horizontal distance from the plan it flew, a mean over the episodes. Safety is "
+              "the DTW error against the medial-axis flight on grid worlds and the number of distinct obstacles "
+              "within 0.5 m on random worlds.", ""]
     planners = [p for p in order if p in summary] + sorted(p for p in summary if p not in order)
     for suite in suites:
         key, title = _SAFETY[suite]
@@ -50,13 +51,14 @@ def render_table(summary: dict[str, Any], suites: list[str], order: list[str], c
         n = max(s["episodes"] for _, s in rows)
         lines += [f"## {suite.capitalize()} worlds ({n} episodes per planner)", "",
                   f"| Method | Flight Dist (m) | Avg Vel (m/s) | Flight Time (s) | {title} | Success | Collisions "
-                  "| Min Clear. (m) | Plan (ms) | Realtime × |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  "| Min Clear. (m) | Track p99 (m) | Plan (ms) | Realtime × |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for p, s in rows:
             lines.append(
                 f"| {display_name(p)} | {_fmt(s['flight_dist_m'])} | {_fmt(s['avg_vel_m_s'])} "
                 f"| {_fmt(s['flight_time_s'])} | {_fmt(s[key])} | {s['successes']}/{s['episodes']} "
-                f"| {s['collisions']} | {_fmt(s['min_clearance_m_worst'])} | {_fmt(s['plan_ms_mean'])} "
+                f"| {s['collisions']} | {_fmt(s['min_clearance_m_worst'])} | {_fmt(s.get('track_p99_m_mean'))} "
+                f"| {_fmt(s['plan_ms_mean'])} "
                 f"| {_fmt(s['realtime_factor'], 0)} |")
         lines.append("")
     return "\n".join(lines)

@@ -88,6 +88,11 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row = {"planner": job.planner, "label": job.label, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
            "reference": job.reference, "rtg": job.rtg, "rtg_switch": list(job.rtg_switch) if job.rtg_switch else None}
     row.update(metrics.episode_metrics(world, log.t, log.pos, log.outcome, log.plan_ms, log.wall_s))
+    # How far the true vehicle strayed from the plan it was flying (the estimate's wander included): the margin
+    # the gate must hold beyond the vehicle's radius (docs/decisions.md D59).
+    err = np.linalg.norm(np.asarray(log.pos)[:, :2] - np.asarray(log.ref)[:, :2], axis=1)
+    row["track_p50_m"], row["track_p99_m"] = (round(float(v), 4) for v in np.percentile(err, [50, 99]))
+    row["track_max_m"] = round(float(err.max()), 4)
     start_gap = float(np.linalg.norm(world.goal - world.start))
     row["progress"] = round(1.0 - float(np.linalg.norm(world.goal - np.asarray(log.pos[-1]))) / start_gap, 4)
     # Per plan step, from the planner's results as the rollout logged them: steps where the fallback flew
@@ -108,7 +113,8 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row["episode_file"] = f"episodes/{name}.json"
     doc = {"planner": job.planner, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
            "world": spec.to_json(), "config": to_dict(job.sim), "planner_config": to_dict(job.planners),
-           "metrics": row, "events": log.events, "t": log.t, "pos": log.pos, "vel": log.vel, "yaw": log.yaw}
+           "metrics": row, "events": log.events, "t": log.t, "pos": log.pos, "vel": log.vel, "yaw": log.yaw,
+           "ref": log.ref}
     _write_json(Path(job.out_dir) / row["episode_file"], doc)
     return {**row, "_pos": log.pos, "_t": log.t, "_vel": log.vel}
 
@@ -236,7 +242,8 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "collisions": sum(r["collided"] for r in rs),
                              "progress_mean": round(float(np.mean([r["progress"] for r in rs])), 4),
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
-                             "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4)}
+                             "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4),
+                             "track_p99_m_mean": round(float(np.mean([r["track_p99_m"] for r in rs])), 4)}
         for kind in ("no_plan", "gated", "own", "restart", "symmetric", "repaired", "widened", "guided",
                      "near_time"):  # over all episodes
             s[f"{kind}_frac_all"] = round(float(np.mean([r[f"{kind}_frac"] for r in rs])), 4)

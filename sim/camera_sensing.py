@@ -53,6 +53,9 @@ class CameraSensing:
         self.to_cloud = DepthToCloud(self.cfg.pointcloud, self.cfg.mount)
         self.map = RollingVoxelMap(self.map_cfg)
         self.history = PoseHistory(span_s=5.0)
+        """The estimated poses: what each frame's cloud is registered with, as onboard."""
+        self.true_history = PoseHistory(span_s=5.0)
+        """The true poses: where the camera takes each frame from."""
         self._last_stamp: float | None = None
         self.last_known: np.ndarray | None = None
         """Which cells of the last window the camera has observed (``RollingVoxelMap.known_window``)."""
@@ -64,25 +67,30 @@ class CameraSensing:
         self.camera.reset()
         self.map.reset()
         self.history.clear()
+        self.true_history.clear()
         self._last_stamp = None
         self.last_known = None
         self.last_struck = None
 
-    def window(self, state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
-        """(o_map uint8, origin) of the window centred on the vehicle, from what the camera has seen so far."""
+    def window(self, state: VehicleState, truth: VehicleState | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(o_map uint8, origin) of the window centred on the vehicle's estimate ``state``, from what the camera
+        has seen so far: frames taken from the ``truth`` (None: the estimate is the truth), registered at the
+        estimate, so the estimator's wander shifts what the map holds as it does onboard."""
         now = float(state.stamp_s)
+        truth = state if truth is None else truth
         self.history.push(pose_from_state(now, state.pos_ned_m, state.yaw_rad))
+        self.true_history.push(pose_from_state(now, truth.pos_ned_m, truth.yaw_rad))
         if self._last_stamp is None or now <= self._last_stamp:
             stamps = [now]
         else:
             n = self.cfg.frames_per_window
             stamps = [self._last_stamp + (now - self._last_stamp) * (k + 1) / n for k in range(n)]
         for stamp in stamps:
-            pose = self.history.at(stamp)
-            if pose is None:  # cannot happen: the stamps lie between two pushed states
+            pose, seen_from = self.history.at(stamp), self.true_history.at(stamp)
+            if pose is None or seen_from is None:  # cannot happen: the stamps lie between two pushed states
                 continue
             self.map.move_to(pose.pos_ned_m)
-            self.map.integrate(self._cloud(pose))
+            self.map.integrate(self._cloud(seen_from, pose))
             self.map.mark_known(pose.pos_ned_m, self.cfg.swept_radius_m)
         self._last_stamp = now
         self.map.move_to(state.pos_ned_m)
@@ -91,13 +99,13 @@ class CameraSensing:
         self.last_struck = self.map.struck_window(state.pos_ned_m, shape, self.obs_cfg.res_m)
         return self.map.window(state.pos_ned_m, shape, self.obs_cfg.res_m)
 
-    def _cloud(self, pose: Pose) -> PointCloud:
-        """The point cloud of the frame the camera takes at ``pose``. Where the cloud stage strides by the
-        camera's render step, it reads exactly the rendered pixels, so those go to it directly: building the
-        full-resolution frame only to stride through it again gives the same cloud."""
+    def _cloud(self, seen_from: Pose, pose: Pose) -> PointCloud:
+        """The point cloud of the frame the camera takes at ``seen_from``, registered at ``pose``. Where the cloud
+        stage strides by the camera's render step, it reads exactly the rendered pixels, so those go to it
+        directly: building the full-resolution frame only to stride through it again gives the same cloud."""
         cam, cloud = self.camera, self.to_cloud
         if cam.cfg.render_step_px == cloud.cfg.stride_px and cloud.cfg.backend == "numpy":
-            units = cam.render_units(pose)
+            units = cam.render_units(seen_from)
             return cloud.from_sampled(units, cam.cfg.depth_unit_m, cam.intrinsics, float(pose.stamp_s), pose,
                                       cam.last_frame_index)
-        return cloud(cam.render(pose), pose)
+        return cloud(cam.render(seen_from), pose)

@@ -6,6 +6,7 @@ into an acceleration demand: ``vel_sp = vel_ff + Kp_pos (pos_sp - pos)`` (limite
 Attitude and thrust are not simulated; the vehicle reaches the demanded acceleration through an optional jerk limit,
 an optional pure delay and a first-order lag, which is what the planner sees of them. Integrated at a fixed rate,
 deterministic for a seed (the optional gust noise is seeded). Named vehicles: :mod:`sim.presets`.
+The controller acts on an estimated state that can wander from the truth (``estimate()``), as PX4 acts on EKF2's.
 """
 
 from __future__ import annotations
@@ -64,6 +65,14 @@ class DynamicsConfig:
     gust_std_m_s2: float = field(default=0.0, metadata={"min": 0.0})
     """Std of a random acceleration disturbance (a seeded first-order process); 0 = calm."""
     gust_tau_s: float = field(default=1.0, metadata={"min": 0.01})
+    est_pos_std_m: float = field(default=0.0, metadata={"min": 0.0, "max": 2.0})
+    """Std of the position estimate's wander from the truth, per axis (EKF2's output error; its inputs
+    EKF2_GPS_P_NOISE, EKF2_ACC_NOISE, EKF2_GYR_NOISE): a seeded first-order process. The controller, the
+    planners and the onboard code see the estimate; collisions and metrics are judged on the truth. 0 = exact."""
+    est_vel_std_m_s: float = field(default=0.0, metadata={"min": 0.0, "max": 2.0})
+    """Std of the velocity estimate's wander, per axis (EKF2_GPS_V_NOISE's effect); 0 = exact."""
+    est_tau_s: float = field(default=2.0, metadata={"min": 0.05})
+    """Correlation time of the estimate's wander (EKF2's GPS fusion pulls it back over seconds)."""
     yaw_p: float = field(default=2.8, metadata={"min": 0.0})
     """MC_YAW_P: yaw error to yaw rate."""
     yaw_rate_max_rad_s: float = field(default=0.785, metadata={"min": 0.01})
@@ -98,6 +107,17 @@ class Multicopter:
         self._vel_int = np.zeros(3)
         self._gust = np.zeros(3)
         self._rng = np.random.default_rng(seed)
+        # The estimator's wander draws from a stream of its own, so a calm vehicle's gusts do not move with it.
+        self._est_rng = np.random.default_rng([seed, 1])
+        # Each error is a seeded noise process low-passed twice with ``est_tau_s``: smooth, as an EKF's error is
+        # (a once-filtered process moves in 10 ms steps the controller cannot follow). Rows: position, velocity.
+        self._est_std = np.array([[cfg.est_pos_std_m], [cfg.est_vel_std_m_s]])
+        self._wander = bool(self._est_std.any())
+        self._e_in = np.zeros((2, 3))
+        self._e = np.zeros((2, 3))
+        if self._wander:  # start from the processes' spread, not from an exact estimate
+            self._e_in = np.sqrt(2.0) * self._est_std * self._est_rng.standard_normal((2, 3))
+            self._e = self._est_std * self._est_rng.standard_normal((2, 3))
         self._kp_pos = np.array([cfg.pos_p_xy, cfg.pos_p_xy, cfg.pos_p_z])
         self._kp_vel = np.array([cfg.vel_p_xy, cfg.vel_p_xy, cfg.vel_p_z])
         self._ki_vel = np.array([cfg.vel_i_xy, cfg.vel_i_xy, cfg.vel_i_z])
@@ -112,7 +132,15 @@ class Multicopter:
         self._delay_i = 0
 
     def state(self) -> VehicleState:
+        """The true state: what collisions and metrics are judged on."""
         return VehicleState(self.t, self.pos.copy(), self.vel.copy(), self.acc.copy(), self.yaw)
+
+    def estimate(self) -> VehicleState:
+        """The estimated state (PX4's ``vehicle_local_position``): what the controller, the planners and the
+        onboard code see; the truth plus the estimator's wander (``est_pos_std_m``, ``est_vel_std_m_s``)."""
+        if not self._wander:
+            return self.state()
+        return VehicleState(self.t, self.pos + self._e[0], self.vel + self._e[1], self.acc.copy(), self.yaw)
 
     @staticmethod
     def _limit_xy_z(v: np.ndarray, max_xy: float, max_z: float) -> np.ndarray:
@@ -132,8 +160,9 @@ class Multicopter:
             err = (yaw_sp - self.yaw + np.pi) % (2 * np.pi) - np.pi
             rate = float(np.clip(c.yaw_p * err, -c.yaw_rate_max_rad_s, c.yaw_rate_max_rad_s))
             self.yaw = (self.yaw + rate * dt + np.pi) % (2 * np.pi) - np.pi
-        vel_sp = self._limit_xy_z(vel_ff + self._kp_pos * (pos_sp - self.pos), c.vel_max_xy_m_s, c.vel_max_z_m_s)
-        e_v = vel_sp - self.vel
+        pos, vel = (self.pos + self._e[0], self.vel + self._e[1]) if self._wander else (self.pos, self.vel)
+        vel_sp = self._limit_xy_z(vel_ff + self._kp_pos * (pos_sp - pos), c.vel_max_xy_m_s, c.vel_max_z_m_s)
+        e_v = vel_sp - vel
         acc_sp = acc_ff + self._kp_vel * e_v + self._ki_vel * self._vel_int - self._kd_vel * self._acc_thrust
         limited = self._limit_xy_z(acc_sp, self._acc_max_xy, c.acc_max_z_m_s2)
         # Anti-windup as in PX4: only integrate while the output is not saturated (np.allclose's test, written
@@ -157,6 +186,12 @@ class Multicopter:
         if c.gust_std_m_s2 > 0.0:
             beta = dt / c.gust_tau_s
             self._gust += -beta * self._gust + c.gust_std_m_s2 * np.sqrt(2 * beta) * self._rng.standard_normal(3)
+        if self._wander:
+            beta = dt / c.est_tau_s
+            # Two equal first-order stages halve the variance: the first runs at sqrt(2) x the std.
+            noise = self._est_rng.standard_normal((2, 3)) * np.sqrt(4.0 * beta) * self._est_std
+            self._e_in += -beta * self._e_in + noise
+            self._e += beta * (self._e_in - self._e)
         self.acc = self._acc_thrust - c.drag_per_s * self.vel + self._gust
         self.vel += self.acc * dt
         self.pos += self.vel * dt

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 
+from control.setpoints import SetpointConfig
 from core.config import to_dict
 from sim.dynamics import G_M_S2, DynamicsConfig
 from sim.logs import FlightLog, LogError, resample
@@ -227,8 +228,12 @@ def fit_dynamics(log: FlightLog, base: DynamicsConfig) -> Fit:
     return Fit(cfg, at_bound, report)
 
 
-def preset_yaml(cfg: DynamicsConfig, comment: str) -> str:
-    """A preset file (``config/dynamics/<name>.yaml`` layout: one ``dynamics:`` section) for ``cfg``, headed by
-    ``comment`` (each line becomes a YAML comment)."""
+def preset_yaml(cfg: DynamicsConfig, comment: str, setpoints: SetpointConfig | None = None) -> str:
+    """A preset file (``config/dynamics/<name>.yaml`` layout) for ``cfg``, headed by ``comment`` (each line becomes
+    a YAML comment). Its ``setpoints:`` feed forward the vehicle's own drag (``cfg.drag_per_s``) with ``setpoints``'
+    lead (default: none)."""
+    lead = setpoints.lead_s if setpoints is not None else 0.0
+    feed = SetpointConfig(drag_ff_per_s=cfg.drag_per_s, lead_s=lead)
     head = "".join(f"# {line}\n" if line else "#\n" for line in comment.splitlines())
-    return head + yaml.safe_dump({"dynamics": to_dict(cfg)}, sort_keys=False, default_flow_style=False)
+    return head + yaml.safe_dump({"dynamics": to_dict(cfg), "setpoints": to_dict(feed)}, sort_keys=False,
+                                 default_flow_style=False)

@@ -21,8 +21,10 @@ class OracleSensing:
     def reset(self) -> None:
         """Nothing to forget: ground truth has no memory."""
 
-    def window(self, state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
-        """(o_map uint8, origin) for the window centred on the vehicle."""
+    def window(self, state: VehicleState, truth: VehicleState | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(o_map uint8, origin) for the window centred on the vehicle's estimate ``state``: the world's true
+        occupancy in the world frame, so an estimate off the truth shifts the vehicle against it (``truth`` is
+        not needed: ground truth is not seen from anywhere)."""
         origin = window_origin(state.pos_ned_m, self.cfg.shape, self.cfg.res_m)
         occ = self.world.occupancy(origin, self.cfg.shape, self.cfg.res_m)
         return occ.astype(np.uint8), origin

@@ -1,4 +1,5 @@
-"""Named simulated vehicles: ``config/dynamics/<name>.yaml``, each a ``dynamics:`` section as in ``sim.yaml``.
+"""Named simulated vehicles: ``config/dynamics/<name>.yaml``, each a ``dynamics:`` section as in ``sim.yaml`` and
+a ``setpoints:`` section, what the setpoint stage feeds forward for that vehicle (``episode.setpoints`` there).
 
 ``ideal`` is the project's default vehicle written out (it tracks 5-8x more tightly than PX4); ``px4_sih`` is
 calibrated to PX4's SIH tracking the same setpoint streams (``sim/references.py``).
@@ -9,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from control.setpoints import SetpointConfig
 from core.config import CONFIG_DIR, ConfigError, load
 from sim.dynamics import DynamicsConfig
 
@@ -17,9 +19,11 @@ PRESET_DIR = CONFIG_DIR / "dynamics"
 
 @dataclass(frozen=True)
 class DynamicsPreset:
-    """A preset file: only the ``dynamics`` section (keys it leaves out keep the code's defaults)."""
+    """A preset file (keys it leaves out keep the code's defaults)."""
 
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
+    setpoints: SetpointConfig = field(default_factory=SetpointConfig)
+    """What the companion feeds forward for this vehicle (its drag, from ``flightstack fit-dynamics``)."""
 
 
 def preset_names() -> list[str]:
@@ -37,6 +41,11 @@ def preset_path(name_or_path: str | Path) -> Path:
     return Path(name_or_path)
 
 
+def load_preset(name_or_path: str | Path) -> DynamicsPreset:
+    """A preset by name (``ideal``, ``px4_sih``) or from a YAML file."""
+    return load(DynamicsPreset, preset_path(name_or_path))
+
+
 def load_dynamics_preset(name_or_path: str | Path) -> DynamicsConfig:
-    """The vehicle of a preset name (``ideal``, ``px4_sih``) or of a YAML file with a ``dynamics:`` section."""
-    return load(DynamicsPreset, preset_path(name_or_path)).dynamics
+    """The vehicle of a preset name or file (its ``dynamics:`` section)."""
+    return load_preset(name_or_path).dynamics

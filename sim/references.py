@@ -166,7 +166,7 @@ def references() -> list[Reference]:
 
 
 def fly(reference: Reference, cfg: DynamicsConfig, seed: int = 0) -> np.ndarray:
-    """The vehicle's positions (n, 3) at the stream's sample times, each sample held until the next as the
+    """The vehicle's true positions (n, 3) at the stream's sample times, each sample held until the next as the
     rollout holds them (the vehicle starts at rest at the stream's first point)."""
     dyn = Multicopter(cfg, reference.pos[0], seed=seed)
     sp_every = max(round(cfg.rate_hz / SETPOINT_HZ), 1)
@@ -208,7 +208,8 @@ def track(reference: Reference, cfg: DynamicsConfig, seed: int = 0) -> TrackFigu
 
 def flight_log(reference: Reference, cfg: DynamicsConfig, seed: int = 0) -> FlightLog:
     """Fly ``reference`` as :func:`fly` does and record every integration step: the setpoint in force over the
-    step and the vehicle's position and velocity at its start (a :class:`sim.logs.FlightLog`)."""
+    step and the vehicle's estimated position and velocity at its start, as PX4 logs them (a
+    :class:`sim.logs.FlightLog`)."""
     dyn = Multicopter(cfg, reference.pos[0], seed=seed)
     sp_every = max(round(cfg.rate_hz / SETPOINT_HZ), 1)
     n = len(reference.t_s) * sp_every
@@ -217,7 +218,8 @@ def flight_log(reference: Reference, cfg: DynamicsConfig, seed: int = 0) -> Flig
     for j in range(len(reference.t_s)):
         p, v, a = reference.pos[j], reference.vel[j], reference.acc[j]
         for _ in range(sp_every):
-            pos[k], vel[k] = dyn.pos, dyn.vel
+            est = dyn.estimate()  # what PX4 logs as vehicle_local_position
+            pos[k], vel[k] = est.pos_ned_m, est.vel_ned_m_s
             dyn.step(p, v, a)
             k += 1
     held = np.repeat(np.arange(len(reference.t_s)), sp_every)

@@ -3,6 +3,8 @@
 The loop mirrors the onboard one: at 2 Hz the map source gives the local window, the planner plans from the
 reference state, and the trajectory is sampled into position + velocity + acceleration setpoints at 50 Hz for the
 PX4-like controller, integrated at 100 Hz. The flight ends at the goal, at a collision, or at the time limit.
+Everything onboard (map registration, planner, gate, fallback, heading) sees the vehicle's estimated state; the
+camera sees from the true pose, and collisions and the record are the truth's.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from control.setpoints import heading
+from control.setpoints import SetpointConfig, heading, sample
 from planner.localgrid import LocalGrid
 from planner.observation import Observation, ObservationConfig, build_observation
 from planner.protocol import Planner
@@ -46,6 +48,8 @@ class EpisodeConfig:
     gate: GateConfig = field(default_factory=GateConfig)
     """The safety gate every planner's plan passes before it flies."""
     fallback: FallbackConfig = field(default_factory=FallbackConfig)
+    setpoints: SetpointConfig = field(default_factory=SetpointConfig)
+    """What the setpoint stage feeds forward (drag, lead): the vehicle's, so a preset brings its own."""
 
 
 class MapSource(Protocol):
@@ -55,7 +59,10 @@ class MapSource(Protocol):
 
     def reset(self) -> None: ...
 
-    def window(self, state: VehicleState) -> tuple[np.ndarray, np.ndarray]: ...
+    def window(self, state: VehicleState, truth: VehicleState | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The window about ``state``, the vehicle's estimate; ``truth`` is where the vehicle really is (where a
+        camera sees from; None: the estimate is the truth)."""
+        ...
 
 
 @dataclass
@@ -66,6 +73,8 @@ class EpisodeLog:
     pos: list[list[float]] = field(default_factory=list)
     vel: list[list[float]] = field(default_factory=list)
     yaw: list[float] = field(default_factory=list)
+    ref: list[list[float]] = field(default_factory=list)
+    """The flown plan's position at each sample: ``pos`` - ``ref`` is the vehicle's tracking error."""
     events: list[dict[str, Any]] = field(default_factory=list)
     plan_ms: list[float] = field(default_factory=list)
     outcome: str = "timeout"
@@ -78,7 +87,8 @@ class EpisodeLog:
 
 
 StepHook = Callable[[Observation, "Trajectory | None", VehicleState], None]
-"""Sees each plan step: the observation, the trajectory the gate let fly (None: the fallback flew), the state."""
+"""Sees each plan step: the observation, the trajectory the gate let fly (None: the fallback flew), the state
+estimate the planner saw."""
 
 
 class Flight:
@@ -105,7 +115,7 @@ class Flight:
             raise ValueError("the gate handed to a flight must be its episode's (ep_cfg.gate, ep_cfg.fallback)")
         # The planner may hold the same gate (a DT is handed its check): its verdicts on a plan then serve the loop.
         self.gate = gate or Gate(ep_cfg.gate, ep_cfg.fallback)
-        _record(self.log, self.dyn)
+        _record(self.log, self.dyn, self.traj)
 
     @property
     def running(self) -> bool:
@@ -118,14 +128,15 @@ class Flight:
                                          id(self.ep_cfg): self.ep_cfg, id(self.log): EpisodeLog()})
 
     def observe(self) -> Observation:
-        """The map source's window and the reference state now (re-anchored to the vehicle if it strayed)."""
-        state = self.dyn.state()
+        """The map source's window and the reference state now (re-anchored to the vehicle if it strayed), all
+        from the vehicle's estimate of its state, as onboard; the camera sees from the truth."""
+        state = self.dyn.estimate()
         ref_pos, ref_vel, ref_acc = self.traj.state(state.stamp_s)
         stray = float(np.linalg.norm(ref_pos - state.pos_ned_m))
         if stray > self.ep_cfg.stray_limit_m:
             self.log.event(state.stamp_s, "reanchor", error_m=round(stray, 3))
             ref_pos, ref_vel, ref_acc = state.pos_ned_m, state.vel_ned_m_s, state.acc_ned_m_s2
-        o_map, origin = self.sensing.window(state)
+        o_map, origin = self.sensing.window(state, self.dyn.state())
         s = self.sensing
         return build_observation(state.stamp_s, o_map, origin, ref_pos, ref_vel, ref_acc, self.goal, self.obs_cfg,
                                  state.yaw_rad, getattr(s, "last_known", None), getattr(s, "last_struck", None))
@@ -133,7 +144,7 @@ class Flight:
     def period(self, planner: Planner, on_step: StepHook | None = None) -> bool:
         """Observe, plan, gate and fly one plan period; True when the flight ended in it (goal or collision)."""
         log, ep_cfg, dyn = self.log, self.ep_cfg, self.dyn
-        state = dyn.state()
+        state = dyn.estimate()
         obs = self.observe()
         t0 = time.perf_counter()
         result = planner.plan(obs)
@@ -159,7 +170,7 @@ class Flight:
         traj, steps_per_plan, sp_every = self.traj, self.steps_per_plan, self.sp_every
         # Setpoints for this plan period, sampled at the setpoint rate (held between samples, as PX4 does).
         ts = state.stamp_s + np.arange(0, steps_per_plan, sp_every) * dyn.dt
-        sp_p, sp_v, sp_a = traj.sample(ts, 0), traj.sample(ts, 1), traj.sample(ts, 2)
+        sp_p, sp_v, sp_a = sample(traj, ts, ep_cfg.setpoints)
         look = new is None and ep_cfg.look_at_withheld and reason == "unseen"
         yaw_sp = heading(traj, state.pos_ned_m, state.stamp_s, ep_cfg.yaw_lookahead_s, withheld if look else None)
         batch = np.empty((steps_per_plan, 7))
@@ -171,8 +182,8 @@ class Flight:
             batch[k, 6] = dyn.yaw
             self.n_step += 1
             if self.n_step % self.rec_every == 0:
-                _record(log, dyn)
-        return _check_end(self.world, log, batch, self.goal, ep_cfg, dyn, steps_per_plan, self.n_step, self.rec_every)
+                _record(log, dyn, traj)
+        return _check_end(self.world, log, batch, self.goal, ep_cfg, dyn, steps_per_plan, self.n_step, traj)
 
     def finish(self) -> EpisodeLog:
         if self.log.outcome == "timeout":
@@ -203,15 +214,16 @@ def _map_clearance(obs: Observation) -> Callable[[np.ndarray], np.ndarray]:
     return lambda pts: grid.distance(pts[:, :2])
 
 
-def _record(log: EpisodeLog, dyn: Multicopter) -> None:
+def _record(log: EpisodeLog, dyn: Multicopter, traj: Trajectory) -> None:
     log.t.append(round(dyn.t, 4))
     log.pos.append(dyn.pos.tolist())
+    log.ref.append(traj.sample(dyn.t)[0].tolist())
     log.vel.append(dyn.vel.tolist())
     log.yaw.append(round(dyn.yaw, 5))
 
 
 def _check_end(world: World, log: EpisodeLog, batch: np.ndarray, goal: np.ndarray, cfg: EpisodeConfig,
-               dyn: Multicopter, steps: int, n_step: int, rec_every: int) -> bool:
+               dyn: Multicopter, steps: int, n_step: int, traj: Trajectory) -> bool:
     """Collision or goal within the last plan period: truncate the record at that physics step."""
     pos = batch[:, :3]
     hit = np.nonzero(world.collides(pos, cfg.vehicle_radius_m))[0]
@@ -224,10 +236,11 @@ def _check_end(world: World, log: EpisodeLog, batch: np.ndarray, goal: np.ndarra
     t_end = round((n_step - steps + k + 1) * dyn.dt, 4)
     # Drop recorded samples after the end and close the record with the exact end sample.
     while log.t and log.t[-1] > t_end + 1e-9:
-        log.t.pop(), log.pos.pop(), log.vel.pop(), log.yaw.pop()
+        log.t.pop(), log.pos.pop(), log.vel.pop(), log.yaw.pop(), log.ref.pop()
     if not log.t or log.t[-1] < t_end - 1e-9:
         log.t.append(t_end)
         log.pos.append(batch[k, :3].tolist())
+        log.ref.append(traj.sample(t_end)[0].tolist())
         log.vel.append(batch[k, 3:6].tolist())
         log.yaw.append(round(float(batch[k, 6]), 5))
     if first_hit <= first_goal:

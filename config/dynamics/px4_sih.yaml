@@ -1,7 +1,8 @@
 # A vehicle that tracks like PX4 SIH in offboard: PX4's default position-control gains, no demand
 # jerk limit (MPC_JERK_AUTO shapes auto-mode trajectories only), the 45 deg tilt limit, SIH's linear drag with no
 # drag feed-forward, and a thrust response inside the ranges measured from PX4's logs (tau 0.14-0.22 s, delay
-# 0.08-0.12 s). Calibration: docs/decisions.md D58 (sim/references.py, tests/sim/test_px4_response.py).
+# 0.08-0.12 s), and an estimate that wanders from the truth as EKF2's does. Calibration: docs/decisions.md D58,
+# D59 (sim/references.py, tests/sim/test_px4_response.py).
 dynamics:
   rate_hz: 100.0
   pos_p_xy: 0.95              # MPC_XY_P
@@ -21,7 +22,13 @@ dynamics:
   delay_s: 0.08               # thrust delay, PX4 logs 0.08-0.12 s
   tau_s: 0.22                 # thrust time constant, PX4 logs 0.14-0.22 s
   drag_per_s: 1.0             # SIH_KDV / SIH_MASS
+  est_pos_std_m: 0.1          # EKF2's position wander (inputs EKF2_GPS_P_NOISE 0.2, EKF2_ACC_NOISE 1.0, as in the
+  est_vel_std_m_s: 0.05       #   issue's PX4 runs); calibrated to PX4's table, below EKF2-as-shipped's 0.27 m /
+  est_tau_s: 5.0              #   0.39 m/s (D59)
   gust_std_m_s2: 0.0
   gust_tau_s: 1.0
   yaw_p: 2.8                  # MC_YAW_P
   yaw_rate_max_rad_s: 0.785   # MPC_YAWRAUTO_MAX
+setpoints:                    # what the companion feeds forward for this vehicle (D59)
+  drag_ff_per_s: 1.0          # the vehicle's drag, as flightstack fit-dynamics measures it
+  lead_s: 0.1                 # the thrust response's residual lag once the drag is fed forward

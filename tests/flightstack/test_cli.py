@@ -106,10 +106,11 @@ def test_results_flies_the_planners_config_it_is_given_and_hands_its_path_to_the
     knob = load_card(DEFAULT_MODEL, check_graphs=False).rtg_knob  # the default rows span the card's knob
     assert seen["rtgs"][0] == knob.safe and seen["rtgs"][-1] == knob.efficient and len(seen["rtgs"]) == 6
     assert seen["switch"] == (15.0, knob.safe, knob.efficient)
-    assert seen["dynamics"] is None and seen["sim"].dynamics.delay_s == 0.0  # the sim YAML's vehicle
-    assert main(["results", "--dynamics", "px4_sih", "--out", str(out), "--runs", str(tmp_path / "r")]) == 0
-    assert seen["dynamics"] == "px4_sih" and seen["sim"].dynamics.delay_s > 0.0
-    code, err = _run(["results", "--dynamics", "px4_sih", "--readme", "README.md", "--out", str(out)], capsys)
+    assert seen["dynamics"] is None and seen["sim"].dynamics.delay_s > 0.0  # the sim YAML's vehicle (px4_sih)
+    assert main(["results", "--dynamics", "ideal", "--out", str(out), "--runs", str(tmp_path / "r")]) == 0
+    assert seen["dynamics"] == "ideal" and seen["sim"].dynamics.delay_s == 0.0
+    assert seen["sim"].episode.setpoints.drag_ff_per_s == 0.0  # the preset's feed-forward comes with it
+    code, err = _run(["results", "--dynamics", "ideal", "--readme", "README.md", "--out", str(out)], capsys)
     assert code == 2 and "--readme" in err[0]
     cfg.write_text("dt:\n  stall: 0.2\n")
     code, err = _run(["results", "--planners-config", str(cfg), "--out", str(out)], capsys)

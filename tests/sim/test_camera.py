@@ -216,3 +216,23 @@ def test_camera_sensing_says_what_it_has_observed_and_the_rollout_passes_it_on()
         fly(world, hover, source, obs, EpisodeConfig(time_limit_s=1.5), DynamicsConfig())
         assert hover.known and all((k is not None) == has for k in hover.known)
         assert all((k is not None) == has for k in hover.struck)
+
+
+def test_frames_seen_from_the_truth_land_where_the_estimate_says_the_vehicle_is():
+    """Onboard the map is registered at the estimated pose: an estimate 0.3 m east of the truth puts every
+    obstacle 0.3 m east of where it stands, as seen by a camera that really is at the truth."""
+    world = _world([cylinder((3.5, 0.0), 0.4, 4.0)])
+    obs = ObservationConfig()
+    offset = np.array([0.0, 0.3, 0.0])
+
+    def occupied_east(shift):
+        sensing = CameraSensing(world, obs)
+        sensing.reset()
+        for k in range(3):
+            truth = _state([0.0, 0.0, -1.5], 0.0, 0.5 * k)
+            est = _state(truth.pos_ned_m + shift, 0.0, 0.5 * k)
+            o_map, origin = sensing.window(est, truth)
+        cells = np.argwhere(o_map.astype(bool))
+        return float(np.mean(origin[1] + (cells[:, 1] + 0.5) * obs.res_m))
+
+    assert abs(occupied_east(offset) - occupied_east(np.zeros(3)) - 0.3) < 0.05

@@ -75,7 +75,7 @@ def test_sensing_cloud_from_the_rendered_pixels_equals_the_frame_path():
     for i in range(6):
         p = world.start + np.array([0.4 * i, rng.uniform(-0.5, 0.5), 0.0])
         pose = pose_from_state(0.1 * i, p, rng.uniform(-0.5, 0.5))
-        a, b = fast._cloud(pose), slow.to_cloud(slow.camera.render(pose), pose)
+        a, b = fast._cloud(pose, pose), slow.to_cloud(slow.camera.render(pose), pose)
         assert np.array_equal(a.points_ned_m, b.points_ned_m)
         assert np.array_equal(a.free_ends_ned_m, b.free_ends_ned_m)
         assert np.array_equal(a.sensor_origin_ned_m, b.sensor_origin_ned_m)

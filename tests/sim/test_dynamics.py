@@ -113,3 +113,33 @@ def test_tilt_limit_bounds_the_horizontal_demand():
     limit = 9.81 * np.tan(np.radians(10.0))
     assert limit - 0.05 < peak <= limit + 1e-9
     assert DynamicsConfig().tilt_max_deg == 0.0  # off by default: today's acc_max_xy alone binds
+
+
+def test_the_estimate_wanders_from_the_truth_and_the_controller_follows_the_estimate():
+    """With wander, holding a setpoint keeps the *estimate* there while the truth strays by about the wander's
+    std; without it the estimate is the truth."""
+    import dataclasses
+
+    calm = DynamicsConfig(rate_hz=100.0)
+    still = Multicopter(calm, np.zeros(3))
+    assert still.estimate().pos_ned_m.tolist() == still.state().pos_ned_m.tolist()
+    cfg = dataclasses.replace(calm, est_pos_std_m=0.1, est_vel_std_m_s=0.0, est_tau_s=2.0)
+    dyn = Multicopter(cfg, np.zeros(3), seed=3)
+    est_err, true_err = [], []
+    for k in range(6000):
+        dyn.step(np.zeros(3), np.zeros(3), np.zeros(3))
+        if k >= 1000:
+            est_err.append(np.linalg.norm(dyn.estimate().pos_ned_m[:2]))
+            true_err.append(dyn.state().pos_ned_m[:2])
+    true_err = np.asarray(true_err)
+    true_rms = float(np.sqrt(np.mean(np.sum(true_err**2, axis=1))))
+    assert np.sqrt(np.mean(np.square(est_err))) < 0.6 * true_rms  # the controller holds the estimate...
+    assert 0.05 < float(np.std(true_err[:, 0])) < 0.2  # ...while the truth wanders ~0.1 m
+    again = Multicopter(cfg, np.zeros(3), seed=3)
+    again.step(np.zeros(3), np.zeros(3), np.zeros(3))
+    other = Multicopter(cfg, np.zeros(3), seed=4)
+    other.step(np.zeros(3), np.zeros(3), np.zeros(3))
+    first = Multicopter(cfg, np.zeros(3), seed=3)
+    first.step(np.zeros(3), np.zeros(3), np.zeros(3))
+    assert first.estimate().pos_ned_m.tolist() == again.estimate().pos_ned_m.tolist()  # seeded
+    assert first.estimate().pos_ned_m.tolist() != other.estimate().pos_ned_m.tolist()

@@ -24,7 +24,9 @@ TRUE = {"tau_s": 0.2, "delay_s": 0.1, "drag_per_s": 0.9}
 
 @pytest.fixture(scope="module")
 def base():
-    return load_dynamics_preset("px4_sih")
+    """px4_sih without its estimator wander: the fit models none (with it, one 22 s slalom lands 20-50 % off,
+    docs/decisions.md D59)."""
+    return dataclasses.replace(load_dynamics_preset("px4_sih"), est_pos_std_m=0.0, est_vel_std_m_s=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +119,7 @@ def test_fit_recovers_the_sims_parameters_from_its_own_log(base, flown, tmp_path
     # The fitted sim tracks the setpoints as the logged vehicle did (PX4-like: ~30 cm RMS, ~0.2 s lag).
     assert abs(fit.report["fit_vs_setpoints"]["rms_cm"] - fit.report["log_vs_setpoints"]["rms_cm"]) < 1.0
     assert 0.1 < fit.report["log_vs_setpoints"]["lag_s"] < 0.4
-    other = fit_dynamics(log, load_dynamics_preset("px4_sih"))
+    other = fit_dynamics(log, base)
     assert other.report["fitted"] == fit.report["fitted"]  # deterministic
 
 

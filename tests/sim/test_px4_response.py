@@ -14,10 +14,19 @@ PX4_RMS_CM = {"slalom_0.8": 32.0, "slalom_1.2": 41.0, "stop_and_go_1": 34.0}
 """PX4 SIH's position RMS on each stream (issue 26)."""
 
 
+SEEDS = (0, 1, 2)
+"""PX4's figures are means of 3 runs; so are these (the estimator's wander is seeded)."""
+
+
 @pytest.fixture(scope="module")
 def px4_figures():
     cfg = load_dynamics_preset("px4_sih")
-    return {ref.name: references.track(ref, cfg) for ref in references.references()}
+    out = {}
+    for ref in references.references():
+        runs = [references.track(ref, cfg, seed) for seed in SEEDS]
+        out[ref.name] = dataclasses.replace(runs[0], rms_cm=float(np.mean([r.rms_cm for r in runs])),
+                                            lag_s=float(np.mean([r.lag_s for r in runs])))
+    return out
 
 
 @pytest.mark.parametrize("name", sorted(PX4_RMS_CM))
@@ -25,12 +34,7 @@ def test_px4_sih_lag_is_in_px4s_band(px4_figures, name):
     assert 0.2 <= px4_figures[name].lag_s <= 0.4
 
 
-@pytest.mark.parametrize("name", [
-    "slalom_0.8", "slalom_1.2",
-    pytest.param("stop_and_go_1", marks=pytest.mark.xfail(strict=True, reason=(
-        "23.7 cm against a band from 23.8 cm after the two calibration rounds: the uncompensated drag sets the "
-        "error and the thrust lag and delay inside PX4's measured ranges move it by under 0.2 cm"))),
-])
+@pytest.mark.parametrize("name", sorted(PX4_RMS_CM))
 def test_px4_sih_rms_is_within_30_percent_of_px4(px4_figures, name):
     assert abs(px4_figures[name].rms_cm / PX4_RMS_CM[name] - 1.0) <= 0.30
 
@@ -43,9 +47,14 @@ def test_ideal_tracks_several_times_more_tightly_than_px4_sih(px4_figures):
         assert fig.lag_s < 0.1
 
 
-def test_ideal_preset_is_todays_default_vehicle():
+def test_px4_sih_is_the_default_vehicle_and_ideal_the_codes_defaults():
+    from sim.presets import load_preset
+
     assert load_dynamics_preset("ideal") == DynamicsConfig()
-    assert load_sim_config().dynamics == DynamicsConfig()
+    sim, preset = load_sim_config(), load_preset("px4_sih")
+    assert sim.dynamics == preset.dynamics
+    assert sim.episode.setpoints == preset.setpoints
+    assert load_preset("ideal").setpoints.drag_ff_per_s == 0.0  # ideal: the plan as it is
 
 
 def test_a_preset_loads_by_path_and_only_overrides(tmp_path):
@@ -77,7 +86,8 @@ def _step_response(preset: str) -> tuple[float, float]:
     overshoot in cm)."""
     from sim.dynamics import Multicopter
 
-    cfg = load_dynamics_preset(preset)
+    # The controller's own response: the estimator's wander (0.1 m) would swamp a 0.5 m step's overshoot.
+    cfg = dataclasses.replace(load_dynamics_preset(preset), est_pos_std_m=0.0, est_vel_std_m_s=0.0)
     start = np.array([0.0, 0.0, -1.5])
     vehicle = Multicopter(cfg, start)
     x = []
@@ -98,3 +108,26 @@ def test_a_half_metre_setpoint_jump_reaches_90_percent_in_px4s_time():
 def test_a_half_metre_setpoint_jump_overshoots_as_px4s():
     _, overshoot = _step_response("px4_sih")
     assert 14.0 - 8.0 <= overshoot <= 14.0 + 8.0
+
+
+def test_feeding_the_drag_forward_halves_px4_sihs_lag_and_cuts_its_error():
+    """px4_sih's own setpoint feed-forward (its ``setpoints:`` section) against the plain stream (D59)."""
+    from sim.dynamics import Multicopter
+    from sim.presets import load_preset
+
+    preset = load_preset("px4_sih")
+    assert preset.setpoints.drag_ff_per_s == preset.dynamics.drag_per_s  # the vehicle's drag, fed forward
+    ref = references.slalom(1.2)
+    plain = references.figures(ref, references.fly(ref, preset.dynamics))
+    # What control.setpoints.sample sends (tested in tests/control), on the stream's own 50 Hz samples.
+    dyn = Multicopter(preset.dynamics, ref.pos[0])
+    flown = np.empty_like(ref.pos)
+    lead_idx = round(preset.setpoints.lead_s * references.SETPOINT_HZ)
+    for j in range(len(ref.t_s)):
+        flown[j] = dyn.pos
+        k = min(j + lead_idx, len(ref.t_s) - 1)
+        for _ in range(round(preset.dynamics.rate_hz / references.SETPOINT_HZ)):
+            dyn.step(ref.pos[k], ref.vel[k], ref.acc[k] + preset.setpoints.drag_ff_per_s * ref.vel[k])
+    fed = references.figures(ref, flown)
+    assert fed.lag_s < 0.5 * plain.lag_s
+    assert fed.rms_cm < 0.75 * plain.rms_cm
