@@ -154,6 +154,7 @@ class VehicleLink:
         if self._mavsdk is not None:
             raise LinkError(f"already connected to {self.url}")
         self.url, self._closed = url, False
+        route_mavsdk_logs()
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(self._component))
         try:
             await self._mavsdk.add_any_connection(url)
@@ -365,3 +366,26 @@ class VehicleLink:
 
 def _name(v: Any) -> str:
     return getattr(v, "name", str(v))
+
+
+_ROUTED = False
+
+
+def route_mavsdk_logs() -> None:
+    """MAVSDK's own log lines into Python's ``logging`` (logger ``mavsdk``) instead of its coloured stdout: the
+    application's log handlers (journald under systemd) decide what is shown; its debug lines go to debug."""
+    global _ROUTED
+    if _ROUTED:
+        return
+    from mavsdk import LogLevel, log_subscribe
+
+    mlog = logging.getLogger("mavsdk")
+    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO, LogLevel.WARN: logging.WARNING,
+              LogLevel.ERROR: logging.ERROR}
+
+    def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
+        mlog.log(levels.get(level, logging.INFO), "%s", message)
+        return True  # handled: MAVSDK prints nothing itself
+
+    log_subscribe(handler)
+    _ROUTED = True

@@ -36,6 +36,7 @@ COMPANION_COMPONENT_ID = 191
 """MAV_COMP_ID_ONBOARD_COMPUTER: where MAVSDK 4's COMPANION_COMPUTER server component answers."""
 NAME_MAX = 16
 """MAVLink's param_id length."""
+MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32 = 6, 9
 
 
 @dataclass(frozen=True)
@@ -162,11 +163,16 @@ Notify = Callable[[str, str], Awaitable[None]]
 
 
 class ParamService:
-    """The MAVSDK adapter: provides the table through a ``ParamServerAsync``, watches changes, refuses bad ones."""
+    """The MAVSDK adapter: provides the table through a ``ParamServerAsync``, watches changes, refuses bad ones.
+
+    ``direct_server`` (a ``MavlinkDirectServerAsync`` on the same component), when given, also watches the raw
+    PARAM_SETs: MAVSDK's ParamServer drops one of the wrong type (REAL32 for an INT32 parameter) without a word,
+    which QGC would see as a timeout; it is answered as any refusal, the value re-announced and the reason said."""
 
     def __init__(self, table: ParamTable, param_server: Any, notify: Notify,
-                 on_change: Callable[[ParamChange], None] | None = None) -> None:
+                 on_change: Callable[[ParamChange], None] | None = None, direct_server: Any = None) -> None:
         self.table, self._server, self._notify, self._on_change = table, param_server, notify, on_change
+        self._direct = direct_server
         self._tasks: list[asyncio.Task] = []
 
     async def start(self) -> None:
@@ -179,6 +185,9 @@ class ParamService:
                                            name="params-float"),
                        asyncio.create_task(self._follow(self._server.subscribe_changed_param_int()),
                                            name="params-int")]
+        if self._direct is not None:
+            self._tasks.append(asyncio.create_task(self._refuse_wrong_types(self._direct.subscribe_message(
+                "PARAM_SET")), name="params-types"))
 
     async def close(self) -> None:
         tasks, self._tasks = self._tasks, []
@@ -200,6 +209,21 @@ class ParamService:
                 await self.apply(p.name, p.value)
             except Exception:  # one bad PARAM_SET must not end the subscription
                 log.exception("param %s: handling the change failed", p.name)
+
+    async def _refuse_wrong_types(self, sets: Any) -> None:
+        async for msg in sets:
+            try:
+                f = json.loads(msg.fields_json)
+                spec = self.table.specs.get(str(f.get("param_id", "")).rstrip("\x00"))
+                if spec is None or int(f.get("target_component", -1)) != COMPANION_COMPONENT_ID:
+                    continue
+                want = MAV_PARAM_TYPE_INT32 if spec.integer else MAV_PARAM_TYPE_REAL32
+                if int(f.get("param_type", want)) != want:
+                    log.warning("param refused: %s sent as type %s", spec.name, f.get("param_type"))
+                    await self._provide(spec.name, self.table[spec.name])
+                    await self._notify("warning", f"{spec.name}: refused (not {'INT32' if spec.integer else 'REAL32'})")
+            except Exception:  # one odd PARAM_SET must not end the watch
+                log.exception("param type watch: %r", msg)
 
     async def apply(self, name: str, value: float) -> ParamChange:
         """Judge one change the server already stored: keep it, or put the old value back and say why."""
@@ -250,16 +274,22 @@ class CommandVerdict:
 CommandHandler = Callable[[CommandRequest], Awaitable[CommandVerdict]]
 
 
+def _command_param(value: Any) -> float:
+    """One COMMAND_LONG param from MAVSDK's ``fields_json``: NaN and ±inf arrive as null (JSON has neither)."""
+    return math.nan if value is None else float(value)
+
+
 class OperatorCommands:
     """The MAVSDK adapter for MAV_CMD_USER_1..3: one ``subscribe_command`` per command on a
     ``MavlinkDirectServerAsync``, the handler's verdict acked to the sender. A retransmission (same command, same
-    sender within ``repeat_s``, as when an ack was lost) is acked again without calling the handler twice."""
+    sender, same params within ``repeat_s``, as when an ack was lost) is acked again without calling the handler
+    twice."""
 
     def __init__(self, direct_server: Any, handler: CommandHandler, notify: Notify,
                  clock: Callable[[], float] = time.monotonic, repeat_s: float = 1.0) -> None:
         self._server, self._handler, self._notify, self._clock = direct_server, handler, notify, clock
         self._repeat_s = repeat_s
-        self._last: dict[tuple[int, int, int], tuple[float, CommandVerdict]] = {}
+        self._last: dict[tuple[int, int, int], tuple[float, tuple[Any, ...], CommandVerdict]] = {}
         self._tasks: list[asyncio.Task] = []
 
     async def start(self) -> None:
@@ -285,18 +315,19 @@ class OperatorCommands:
     async def handle(self, cmd_id: int, sender_system: int, sender_component: int, fields: dict) -> CommandVerdict:
         now = self._clock()
         key = (cmd_id, sender_system, sender_component)
+        raw = tuple(fields.get(f"param{i}", 0.0) for i in range(1, 8))  # as sent: a NaN is None, equal to itself
         seen = self._last.get(key)
-        if seen is not None and now - seen[0] < self._repeat_s:
-            verdict = seen[1]
+        if seen is not None and now - seen[0] < self._repeat_s and seen[1] == raw:
+            verdict = seen[2]
         else:
             req = CommandRequest(now, MAV_CMD_USER[cmd_id], sender_system, sender_component,
-                                 tuple(float(fields.get(f"param{i}", 0.0)) for i in range(1, 8)))
+                                 tuple(_command_param(v) for v in raw))
             try:
                 verdict = await self._handler(req)
             except Exception as exc:
                 log.exception("operator command %s: handler failed", req.command.value)
                 verdict = CommandVerdict(False, f"{req.command.value} failed: {exc}"[:50])
-            self._last[key] = (now, verdict)
+            self._last[key] = (now, raw, verdict)
             if not verdict.accepted:
                 await self._notify("warning", verdict.reason[:50] or f"{req.command.value} refused")
         await self._ack(cmd_id, sender_system, sender_component,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from control.setpoints import heading
+from control.setpoints import SetpointConfig, heading, sample
 from planner.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -85,8 +85,11 @@ class StreamStats:
 class SetpointSource:
     """The pure core: which plan is flown, and the setpoint (with the rate-limited yaw) it gives at a time."""
 
-    def __init__(self, plan: Trajectory, config: StreamerConfig, yaw_rad: float = 0.0) -> None:
+    def __init__(self, plan: Trajectory, config: StreamerConfig, yaw_rad: float = 0.0,
+                 setpoints: SetpointConfig | None = None) -> None:
         self.config = config
+        self.setpoints = setpoints or SetpointConfig()
+        """What is fed forward for the vehicle (its drag, a lead): the rollout's ``episode.setpoints``."""
         self._plan, self._withheld = plan, None
         self._pending: tuple[Trajectory, Trajectory | None] | None = None
         self._yaw = float(yaw_rad)
@@ -113,8 +116,8 @@ class SetpointSource:
         """The setpoint for ``now_s``; takes up a pending plan first."""
         if self._pending is not None:
             (self._plan, self._withheld), self._pending = self._pending, None
-        pos, vel, acc = self._plan.state(now_s)
-        want = heading(self._plan, pos, now_s, self.config.yaw_lookahead_s, self._withheld)
+        pos, vel, acc = (x[0] for x in sample(self._plan, np.array([now_s]), self.setpoints))
+        want = heading(self._plan, self._plan.state(now_s)[0], now_s, self.config.yaw_lookahead_s, self._withheld)
         if want is not None:
             # a stall (first tick, or a late one) must not let the yaw jump: at most two periods' worth of turn
             dt = 1.0 / self.config.rate_hz if self._last_t is None else now_s - self._last_t
@@ -134,9 +137,10 @@ class SetpointStreamer:
     """
 
     def __init__(self, send: Sender, plan: Trajectory, config: StreamerConfig | None = None,
-                 clock: Callable[[], float] = time.monotonic, yaw_rad: float = 0.0) -> None:
+                 clock: Callable[[], float] = time.monotonic, yaw_rad: float = 0.0,
+                 setpoints: SetpointConfig | None = None) -> None:
         self.config = config or StreamerConfig()
-        self.source = SetpointSource(plan, self.config, yaw_rad)
+        self.source = SetpointSource(plan, self.config, yaw_rad, setpoints)
         self._send, self._clock = send, clock
         self._task: asyncio.Task | None = None
         self._sent_at: deque[float] = deque(maxlen=self.config.stats_window)

@@ -62,10 +62,12 @@ def _add_dt_flags(p: argparse.ArgumentParser, rtg_metavar: str, rtg_help: str, s
     p.add_argument("--model", default=None, metavar="DIR", help="DT model directory (default: models/dt-default)")
 
 
-def _add_flight_flags(p: argparse.ArgumentParser, sensing: tuple[str, ...]) -> None:
+def _add_flight_flags(p: argparse.ArgumentParser, sensing: tuple[str, ...], default_sensing: str | None = "oracle"
+                      ) -> None:
     """--sensing, --sim-config, --dynamics and --planners-config, the same in sim and eval."""
-    p.add_argument("--sensing", default="oracle", choices=sensing,
-                   help="oracle: the ground-truth window; camera: the simulated D455 through onboard perception")
+    p.add_argument("--sensing", default=default_sensing, choices=sensing,
+                   help="oracle: the ground-truth window; camera: the simulated D455 through onboard perception"
+                        + ("" if default_sensing else " (default: camera; --fast: oracle)"))
     p.add_argument("--sim-config", default=None, metavar="YAML", help="sim YAML (default: config/sim.yaml)")
     p.add_argument("--dynamics", default=None, metavar="NAME|YAML",
                    help="the vehicle: a preset in config/dynamics (ideal, px4_sih) or a YAML with a dynamics: "
@@ -97,14 +99,28 @@ def build_parser() -> argparse.ArgumentParser:
                   f"with dt: {SWITCH_HELP}, e.g. 15:9.5:16.5 (one DT row; adds plots/rtg-switch-*.png)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
-    sm = sub.add_parser("sim", help="the main job: one simulated flight, its summary.json and plot")
+    sm = sub.add_parser("sim", help="the main job: one simulated flight of the onboard stack over MAVLink (or "
+                                    "--fast: the in-process loop), its summary.json and plot")
     sm.add_argument("--planner", default="dt", choices=PLANNER_NAMES, help="dt (the shipped model) or an expert")
     sm.add_argument("--suite", default="grid", choices=SUITES, help="world suite")
     sm.add_argument("--seed", type=int, default=1000, metavar="S", help="world seed")
     _add_dt_flags(sm, "R", "with dt: the RTG to fly (default: the model card's default)",
                   f"with dt: {SWITCH_HELP}, e.g. 15:9.5:16.5 (adds plots/rtg-switch-*.png)")
-    _add_flight_flags(sm, SENSING_NAMES)
+    _add_flight_flags(sm, SENSING_NAMES, None)
     sm.add_argument("--out", default="runs/sim", metavar="DIR", help="output directory")
+    sm.add_argument("--fast", action="store_true",
+                    help="fly the in-process loop of `flightstack eval` (faster than real time) instead of the onboard "
+                         "application over MAVLink")
+    sm.add_argument("--vehicle", default=None, metavar="URL",
+                    help="fly an external MAVLink vehicle (e.g. udpin://0.0.0.0:14540: `flightstack vehicle`, a PX4 "
+                         "SITL) instead of starting the simulated PX4")
+    sm.add_argument("--onboard-config", default=None, metavar="YAML",
+                    help="the application's config (default: config/onboard.yaml)")
+    sm.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+    rn = sub.add_parser("run", help="the onboard application: connect to PX4, serve QGroundControl, fly the mission")
+    rn.add_argument("--config", default=None, metavar="YAML", help="default: config/onboard.yaml")
+    rn.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
 
     from flightstack import sim_cmds, vehicle_cmd
     from flightstack.learn_cmds import add_parsers
@@ -277,9 +293,16 @@ def _sim_summary(args: argparse.Namespace, results: dict[str, Any], out: Path, d
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    if not args.fast:
+        from flightstack.sim_cmds import cmd_sim_mavlink
+
+        return cmd_sim_mavlink(args)
+    if args.vehicle is not None:
+        raise UsageError("--vehicle: the in-process loop (--fast) flies no MAVLink vehicle; leave out --fast")
     from learning.evaluation import run_eval
     from learning.planners import load_planners_config
 
+    args.sensing = args.sensing or "oracle"
     dt = _dt_options(args, [args.planner], one_rtg=True, hint=" (or fly an expert: --planner medial)")
     sim = _sim_config(args)
     pcfg = load_planners_config(args.planners_config)
@@ -378,8 +401,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
-    handlers = {"eval": cmd_eval, "sim": cmd_sim, "bench": cmd_bench, "collect": cmd_collect, "train": cmd_train,
-                "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle}
+    from flightstack.sim_cmds import cmd_run
+
+    handlers = {"eval": cmd_eval, "sim": cmd_sim, "run": cmd_run, "bench": cmd_bench, "collect": cmd_collect,
+                "train": cmd_train, "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle}
     try:
         return handlers[args.cmd](args)
     except (UsageError, ConfigError) as exc:

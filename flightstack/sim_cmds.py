@@ -57,3 +57,106 @@ def cmd_fit_dynamics(args: argparse.Namespace) -> int:
         report["preset"] = str(out)
     print(json.dumps(report, indent=2))
     return 0
+
+
+def cmd_sim_mavlink(args: argparse.Namespace) -> int:
+    """`flightstack sim`: the onboard application over MAVLink against the simulated PX4 (or ``--vehicle``)."""
+    import dataclasses
+
+    from flightstack.cli import _command, _dt_options, _shown, _sim_config
+    from flightstack.onboard_config import load_onboard_config
+    from flightstack.sim_flight import fly_over_mavlink
+    from learning.settings import load_perception_config
+    from sim.world import World
+    from sim.worlds import make_world
+
+    dt = _dt_options(args, [args.planner], one_rtg=True, hint=" (or fly an expert: --planner medial)")
+    if dt.rtg_switch:
+        raise UsageError("--rtg-switch: the MAVLink flight takes its RTG from FS_RTG or the RC knob; fly the switch "
+                         "with --fast")
+    if args.sensing == "oracle":
+        raise UsageError("--sensing oracle: the onboard stack sees through its camera; add --fast for the oracle")
+    sim = _sim_config(args)
+    out = Path(args.out)
+    check_out_dir(out)
+    cfg = load_onboard_config(args.onboard_config)
+    ep = sim.episode
+    cfg = dataclasses.replace(
+        cfg, observation=sim.observation, gate=ep.gate, fallback=ep.fallback, setpoints=ep.setpoints,
+        planner=dataclasses.replace(cfg.planner, planner=args.planner, rtg=dt.rtgs[0] if dt.rtgs else None,
+                                    model=str(dt.model_dir) if dt.model_dir else cfg.planner.model,
+                                    planners_config=args.planners_config or cfg.planner.planners_config),
+        mission=dataclasses.replace(cfg.mission, goal_tolerance_m=ep.goal_tolerance_m, time_limit_s=ep.time_limit_s,
+                                    stray_limit_m=ep.stray_limit_m))
+    perc = load_perception_config()
+    world = World(make_world(args.suite, args.seed, sim.worlds))
+    out.mkdir(parents=True, exist_ok=True)
+    result = fly_over_mavlink(world, cfg, sim.dynamics, perc.sim_camera, perc.mount, ep.vehicle_radius_m,
+                              args.vehicle, args.seed, progress=not args.quiet)
+    summary = dict(result.summary)
+    files = {"summary": str(out / "summary.json"), "flight": str(out / "flight.json"),
+             "plot": str(out / f"{args.suite}-{args.seed}.png")}
+    summary.update(planner=args.planner, rtg=result.report.rtg[0][1] if result.report.rtg else None,
+                   model=_shown(dt.model_dir) if dt.model_dir else None, suite=args.suite, seed=args.seed,
+                   dynamics=args.dynamics or "the sim YAML's", command=_command(args), files=files)
+    (out / "flight.json").write_text(json.dumps({"world": world.spec.to_json(), "t": result.monitor.t,
+                                                 "pos": result.monitor.pos, "collision": result.monitor.collision,
+                                                 "plan_ms": result.report.plan_ms}) + "\n")
+    _plot_flight(world, result.monitor.pos, Path(files["plot"]), f"{args.planner} over MAVLink, "
+                 f"{args.suite} {args.seed}: {summary['outcome']}")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    shown = {k: v for k, v in summary.items() if k not in ("files", "command", "vehicle_transitions", "rtg")}
+    print(json.dumps(shown, indent=2, default=str))
+    for name, path in files.items():
+        print(f"{name}: {path}")
+    return 0  # the job ran; how the flight ended is in its summary
+
+
+def _plot_flight(world, pos: list, path: Path, title: str) -> None:
+    """Top view of the world with the flown path (north up, east right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from learning.evalreport import draw_world
+
+    p = np.asarray(pos) if pos else world.start[None]
+    fig, ax = plt.subplots(figsize=(7, 7))
+    lo = np.minimum(p[:, :2].min(axis=0), np.minimum(world.start, world.goal)[:2]) - 3.0
+    hi = np.maximum(p[:, :2].max(axis=0), np.maximum(world.start, world.goal)[:2]) + 3.0
+    draw_world(ax, world, lo, hi)
+    ax.plot(p[:, 1], p[:, 0], "-", color="tab:blue", lw=2, label="flown (truth)")
+    ax.legend(loc="upper right")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """`flightstack run`: the onboard application in the foreground (systemd starts it at boot)."""
+    import logging
+
+    from flightstack.app import run_app
+    from flightstack.onboard_config import load_onboard_config, load_onboard_perception, repo_path
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    cfg = load_onboard_config(args.config)
+    frames = None
+    if cfg.camera.source == "realsense":
+        from perception.realsense import RealSenseSource
+
+        perc = load_onboard_perception(repo_path(cfg.camera.perception_config))
+        try:
+            frames = RealSenseSource(perc.realsense, path=cfg.camera.recording)
+            frames.start()
+        except Exception as exc:  # no camera, a bad recording: say which and stop before touching the vehicle
+            raise UsageError(f"camera: {exc}") from None
+    elif cfg.camera.source != "none":
+        raise UsageError(f"camera.source: {cfg.camera.source!r} is neither realsense nor none")
+    report = run_app(cfg, frames)
+    print(json.dumps({"outcome": report.outcome, "error": report.error,
+                      "transitions": [t.to_json() for t in report.transitions]}, indent=2))
+    return 0 if report.outcome in ("goal", "stopped", "aborted", "time_limit") else 1

@@ -64,6 +64,21 @@ def render_table(summary: dict[str, Any], suites: list[str], order: list[str], c
     return "\n".join(lines)
 
 
+def render_collisions(rows: list[dict[str, Any]]) -> str:
+    """Markdown: every flight that ended in a collision, named (world, planner, when), with its episode file."""
+    hit = sorted((r for r in rows if r.get("collided") and not r.get("reference")),
+                 key=lambda r: (r["suite"], r["seed"], r["label"]))
+    lines = ["## Collisions", ""]
+    if not hit:
+        return "\n".join([*lines, "None.", ""])
+    lines += ["| World | Method | After (s) | Track p99 (m) | Episode |", "|---|---|---:|---:|---|"]
+    for r in hit:
+        name = display_name(r["planner"]) if r["planner"] != "dt" else r["label"]
+        lines.append(f"| {r['suite']} {r['seed']} | {name} | {_fmt(r['flight_time_s'], 1)} "
+                     f"| {_fmt(r.get('track_p99_m'))} | `{r['episode_file']}` |")
+    return "\n".join([*lines, ""])
+
+
 def _color(row: dict[str, Any], rows: list[dict[str, Any]]) -> Any:
     """Experts by name; DT rows along a colormap from safe (low RTG, purple) to efficient (high RTG, yellow)."""
     if row["planner"] != "dt":
@@ -75,7 +90,7 @@ def _color(row: dict[str, Any], rows: list[dict[str, Any]]) -> Any:
     return matplotlib.colormaps["plasma"](0.1 + 0.75 * frac)
 
 
-def _draw_world(ax: Any, world: World, lo: np.ndarray, hi: np.ndarray) -> None:
+def draw_world(ax: Any, world: World, lo: np.ndarray, hi: np.ndarray) -> None:
     from matplotlib.patches import Polygon
 
     for _, outline in world.footprints():
@@ -119,7 +134,7 @@ def plot_worlds(rows: list[dict[str, Any]], sim: SimConfig, out_dir: Path) -> li
         lo, hi = _view(pts)
         span = hi - lo
         fig, ax = plt.subplots(figsize=(2.0 + 8.0 * span[1] / span.max(), 2.5 + 8.0 * span[0] / span.max()))
-        _draw_world(ax, world, lo, hi)
+        draw_world(ax, world, lo, hi)
         for r, p in zip(rs, paths):
             label = f"{display_name(r['label'])} ({r['outcome']}, {r['flight_time_s']:.1f} s)"
             ax.plot(p[:, 1], p[:, 0], color=_color(r, rs), lw=1.6, label=label)
@@ -153,7 +168,7 @@ def plot_rtg_switch(rows: list[dict[str, Any]], sim: SimConfig, out_dir: Path) -
         before = t - t[0] < t_sw
         fig, (ax, av) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1, 1.3]})
         lo, hi = _view(pos)
-        _draw_world(ax, world, lo, hi)
+        draw_world(ax, world, lo, hi)
         ax.plot(pos[before, 1], pos[before, 0], color="tab:purple", lw=2, label=f"RTG {r['rtg']:g}")
         ax.plot(pos[~before, 1], pos[~before, 0], color="tab:orange", lw=2, label=f"RTG {rtg_new:g}")
         if before.any() and (~before).any():

@@ -189,7 +189,7 @@ def run_eval(planners: list[str], suites: list[str], episodes: int, seed: int, o
     finally:
         bar.close()
     _add_dtw(rows)
-    from learning.evalreport import plot_rtg_switch, plot_worlds, render_table
+    from learning.evalreport import plot_rtg_switch, plot_worlds, render_collisions, render_table
 
     plot_worlds(rows, sim, out / "plots")
     if dt and dt.rtg_switch:
@@ -201,7 +201,7 @@ def run_eval(planners: list[str], suites: list[str], episodes: int, seed: int, o
     results = {"command": command, "complete": complete, "sensing": sensing, "seed": seed, "episodes": rows,
                "summary": summary}
     _write_json(out / "results.json", results)
-    table = render_table(summary, suites, _row_order(planners, rows), command)
+    table = render_table(summary, suites, _row_order(planners, rows), command) + "\n" + render_collisions(rows)
     tmp = out / "table.md.tmp"
     tmp.write_text(table)
     tmp.replace(out / "table.md")

@@ -18,11 +18,11 @@ from typing import Any, Protocol
 import numpy as np
 
 from control.setpoints import SetpointConfig, heading, sample
-from planner.localgrid import LocalGrid
 from planner.observation import Observation, ObservationConfig, build_observation
 from planner.protocol import Planner
 from planner.trajectory import Trajectory
-from safety.fallback import FallbackConfig, fallback
+from safety.decision import decide
+from safety.fallback import FallbackConfig
 from safety.gate import Gate, GateConfig
 from sim.dynamics import DynamicsConfig, Multicopter, VehicleState
 from sim.world import World
@@ -148,23 +148,15 @@ class Flight:
         obs = self.observe()
         t0 = time.perf_counter()
         result = planner.plan(obs)
-        new = result.trajectory
-        gated = None if new is None else self.gate.check(new, obs)
+        d = decide(result, obs, self.gate, self.traj, ep_cfg.fallback)
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)
-        withheld = result.withheld
-        if gated is not None:  # nothing flies that the gate refused, whichever planner made it
-            withheld, new = new, None
-        reason = gated if gated is not None else result.reason
+        new, withheld, reason = d.new, d.withheld, d.reason
         log.event(state.stamp_s, "plan", source=result.source if new is not None else None, own=result.own and
                   new is not None, guided=result.guided, widened=result.widened and new is not None,
-                  reasons=[*result.reasons, *([gated] if gated else [])])
+                  reasons=[*result.reasons, *([reason] if d.gated else [])])
         if new is None:
-            kept = fallback(self.traj, state.stamp_s, ep_cfg.fallback, _map_clearance(obs))
-            log.event(state.stamp_s, "no_plan", fallback="keep" if kept is self.traj else "brake", reason=reason,
-                      gate=gated is not None)
-            self.traj = kept
-        else:
-            self.traj = new
+            log.event(state.stamp_s, "no_plan", fallback=d.fallback, reason=reason, gate=d.gated)
+        self.traj = d.flown
         if on_step is not None:
             on_step(obs, new, state)
         traj, steps_per_plan, sp_every = self.traj, self.steps_per_plan, self.sp_every
@@ -206,12 +198,6 @@ def fly(world: World, planner: Planner, sensing: MapSource, obs_cfg: Observation
     log = flight.finish()
     log.wall_s = time.perf_counter() - wall0
     return log
-
-
-def _map_clearance(obs: Observation) -> Callable[[np.ndarray], np.ndarray]:
-    """The observation's clearance at points (n, 3), for the fallback's check of the plan it would keep."""
-    grid = LocalGrid.from_observation(obs)
-    return lambda pts: grid.distance(pts[:, :2])
 
 
 def _record(log: EpisodeLog, dyn: Multicopter, traj: Trajectory) -> None:

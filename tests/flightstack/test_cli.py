@@ -255,7 +255,7 @@ def test_sim_writes_summary_json_and_prints_where_everything_went(tmp_path, caps
     import json
 
     out = tmp_path / "sim"
-    argv = ["sim", "--suite", "random", "--seed", "1001", "--rtg-switch", "1:9.5:16.5",
+    argv = ["sim", "--fast", "--suite", "random", "--seed", "1001", "--rtg-switch", "1:9.5:16.5",
             "--sim-config", str(short_sim_config), "--out", str(out)]
     assert main(argv) == 0
     summary = json.loads((out / "summary.json").read_text())
@@ -283,7 +283,7 @@ def test_sim_of_an_expert_names_no_rtg_or_model_and_tells_its_episode_from_the_r
     import json
 
     out = tmp_path / "sim"
-    assert main(["sim", "--planner", "ego", "--sim-config", str(short_sim_config), "--out", str(out)]) == 0
+    assert main(["sim", "--fast", "--planner", "ego", "--sim-config", str(short_sim_config), "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["planner"] == "ego" and summary["rtg"] is None and summary["model"] is None
     assert summary["rtg_switch"] is None and summary["files"]["plots"] == [str(out / "plots" / "grid-1000.png")]
@@ -297,11 +297,11 @@ def test_sim_flies_the_vehicle_preset_it_is_given_and_names_it(tmp_path, capsys,
     paths = {}
     for preset in ("ideal", "px4_sih"):
         out = tmp_path / preset
-        assert main(["sim", "--planner", "straight", "--dynamics", preset, "--sim-config", str(short_sim_config),
-                     "--out", str(out)]) == 0
+        assert main(["sim", "--fast", "--planner", "straight", "--dynamics", preset, "--sim-config",
+                     str(short_sim_config), "--out", str(out)]) == 0
         assert json.loads((out / "summary.json").read_text())["dynamics"] == preset
         episode = json.loads((out / "summary.json").read_text())["files"]["episode"]
         paths[preset] = json.loads(Path(episode).read_text())["pos"]
     assert paths["ideal"] != paths["px4_sih"]  # another vehicle flew the same plans differently
-    code, err = _run(["sim", "--dynamics", "nope", "--out", str(tmp_path / "x")], capsys)
+    code, err = _run(["sim", "--fast", "--dynamics", "nope", "--out", str(tmp_path / "x")], capsys)
     assert code == 2 and "no such preset" in err[0] and "px4_sih" in err[0]

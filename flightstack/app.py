@@ -1,0 +1,584 @@
+"""The flight application (``flightstack run``): PX4 through MAVSDK, the camera into the map, the planner at 2 Hz,
+the safety gate, and quintic setpoints at 50 Hz in offboard — one asyncio task per stage.
+
+Stages and where they run:
+- telemetry: :class:`control.link.VehicleLink`'s subscriptions (event loop); a pose task feeds the map's pose
+  history from it;
+- camera → map: frames are read and fused on the map thread (``FrameSource.read``, ``MapStage.integrate``);
+- planner: at ``planner.rate_hz`` the map window and the commanded reference become an observation, the planner
+  plans on the planner thread (DT inference never blocks the loop), the gate and the fallback decide what flies
+  (:func:`safety.decision.decide`), and the streamer takes it;
+- setpoint streamer: :class:`control.streamer.SetpointStreamer` at 50 Hz on absolute deadlines (event loop);
+- RC knob: ``RC_CHANNELS`` through MAVSDK's MavlinkDirect into :class:`control.rc_knob.RCKnob`;
+- ground station: the companion's parameters (:class:`control.params.ParamService`) and the operator commands
+  MAV_CMD_USER_1..3 (:class:`control.params.OperatorCommands`).
+
+The mission is an explicit state machine: BOOT → CONNECTED → READY → ARMING → TAKEOFF → PLANNING → HOLD → LANDING →
+DONE, and FAILSAFE from anywhere; each transition is logged with its cause, kept in :attr:`FlightApp.transitions`
+and sent to the ground station as a status text. Stopping (SIGINT/SIGTERM, :meth:`FlightApp.request_stop`): hold,
+leave offboard, close every stage once; a second signal ends the process at once.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import dataclasses
+import logging
+import math
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from control.geo import GeoPoint, to_ned
+from control.link import CommandRefused, FixType, LinkError, VehicleLink
+from control.params import (
+    CommandRequest,
+    CommandVerdict,
+    OperatorCommand,
+    OperatorCommands,
+    ParamChange,
+    ParamService,
+    ParamTable,
+    RTGSource,
+    choose_rtg,
+    companion_params,
+)
+from control.rc_knob import KnobReading, RCKnob, follow_rc_channels
+from control.streamer import SetpointStreamer
+from flightstack.onboard_config import OnboardConfig, repo_path
+from flightstack.stages import FrameSource, Latest, MapStage, level_pose
+from perception.pointcloud import DepthToCloud
+from planner.observation import build_observation
+from planner.protocol import Planner
+from planner.registry import load_planners_config, make_planner
+from planner.trajectory import Trajectory
+from safety.decision import decide
+from safety.gate import Gate
+
+log = logging.getLogger("flightstack")
+
+
+class Mode(str, Enum):
+    BOOT = "BOOT"
+    CONNECTED = "CONNECTED"
+    READY = "READY"
+    ARMING = "ARMING"
+    TAKEOFF = "TAKEOFF"
+    PLANNING = "PLANNING"
+    HOLD = "HOLD"
+    LANDING = "LANDING"
+    DONE = "DONE"
+    FAILSAFE = "FAILSAFE"
+
+
+FLYING = (Mode.TAKEOFF, Mode.PLANNING, Mode.HOLD, Mode.LANDING)
+
+
+@dataclass(frozen=True)
+class Transition:
+    t_s: float
+    """Seconds since the application started."""
+    src: str
+    dst: str
+    cause: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"t_s": round(self.t_s, 3), "from": self.src, "to": self.dst, "cause": self.cause}
+
+
+@dataclass
+class AppReport:
+    """What one run of the application did (``flightstack sim`` writes it into summary.json)."""
+
+    outcome: str = "stopped"
+    """'goal' (reached and, if asked, landed), 'aborted', 'time_limit', 'failsafe', 'refused', 'stopped', 'error'."""
+    transitions: list[Transition] = field(default_factory=list)
+    plan_ms: list[float] = field(default_factory=list)
+    gated_steps: int = 0
+    fallback_steps: int = 0
+    stream: dict[str, float] = field(default_factory=dict)
+    rtg: list[tuple[float, float, str]] = field(default_factory=list)
+    """(t_s, rtg, why) each time the planner's RTG changed."""
+    error: str | None = None
+    planning_s: tuple[float, float] | None = None
+    """(start, end) of the planning phase, seconds since the application started."""
+
+
+class FlightApp:
+    """The onboard application. ``await FlightApp(cfg, frames).run()``; everything it starts, it stops."""
+
+    def __init__(self, cfg: OnboardConfig, frames: FrameSource | None = None,
+                 clock: Callable[[], float] = time.monotonic, planner: Planner | None = None,
+                 on_transition: Callable[[Transition], None] | None = None) -> None:
+        self.cfg, self.frames, self.clock = cfg, frames, clock
+        self.t0 = clock()
+        self.mode = Mode.BOOT
+        self.report = AppReport()
+        self.on_transition = on_transition
+        self.link = VehicleLink(clock=clock)
+        self.gate = Gate(dataclasses.replace(cfg.gate, max_speed_m_s=min(cfg.gate.max_speed_m_s,
+                                                                         cfg.planner.speed_max_m_s)), cfg.fallback)
+        self._planner = planner
+        self.goal_ned: np.ndarray | None = None
+        self.knob = RCKnob(cfg.rc)
+        self.rc_reading: Latest[KnobReading] = Latest()
+        self.map: MapStage | None = None
+        self.streamer: SetpointStreamer | None = None
+        self.params: ParamTable | None = None
+        self._stop: asyncio.Event | None = None  # made in run(): an Event binds to the running loop
+        self._start_asked: asyncio.Event | None = None
+        self._tasks: list[asyncio.Task] = []
+        self._services: list[Any] = []
+        self._map_exec = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="map")
+        self._plan_exec = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="planner")
+        self._stop_cause: str | None = None
+        self._abort = False
+        self._land = False
+        self._signals = 0
+
+    # ---- the state machine ------------------------------------------------------------------------------------
+
+    def now_s(self) -> float:
+        return self.clock() - self.t0
+
+    def _to(self, mode: Mode, cause: str) -> None:
+        if mode is self.mode:
+            return
+        tr = Transition(self.now_s(), self.mode.value, mode.value, cause)
+        self.report.transitions.append(tr)
+        log.info("%s -> %s: %s", tr.src, tr.dst, cause)
+        self.mode = mode
+        if self.on_transition is not None:
+            self.on_transition(tr)
+        self._spawn(self._say("info" if mode is not Mode.FAILSAFE else "error", f"{mode.value}: {cause}"),
+                    f"status-{len(self.report.transitions)}", keep=False)
+
+    async def _say(self, severity: str, text: str) -> None:
+        with contextlib.suppress(Exception):  # the ground station hearing us is best effort
+            await self.link.notify(severity, text[:50])
+
+    def request_stop(self, cause: str) -> None:
+        """End the run: hold, leave offboard, close (what SIGINT/SIGTERM do)."""
+        if self._stop_cause is None:
+            self._stop_cause = cause
+        if self._stop is not None:
+            self._stop.set()
+
+    def _on_signal(self, signame: str) -> None:
+        self._signals += 1
+        if self._signals > 1:
+            log.error("second %s: exiting now", signame)
+            raise SystemExit(130)
+        self.request_stop(f"{signame} received")
+
+    # ---- the run ----------------------------------------------------------------------------------------------
+
+    async def run(self, install_signals: bool = False) -> AppReport:
+        loop = asyncio.get_running_loop()
+        self._stop, self._start_asked = asyncio.Event(), asyncio.Event()
+        if self._stop_cause is not None:
+            self._stop.set()
+        if install_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, self._on_signal, sig.name)
+        try:
+            mission = asyncio.create_task(self._mission(), name="mission")
+            stopper = asyncio.create_task(self._stop.wait(), name="stop-wait")
+            done, _ = await asyncio.wait({mission, stopper}, return_when=asyncio.FIRST_COMPLETED)
+            if mission not in done:
+                mission.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await mission
+                if self.report.outcome == "stopped" and self._stop_cause:
+                    log.warning("stopping: %s", self._stop_cause)
+            else:
+                stopper.cancel()
+                exc = mission.exception()
+                if exc is not None:
+                    self.report.outcome, self.report.error = "error", f"{type(exc).__name__}: {exc}"
+                    log.error("mission failed: %s", self.report.error)
+            await self._safe_stop(self._stop_cause or self.report.outcome)
+        finally:
+            await self._close()
+            if install_signals:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.remove_signal_handler(sig)
+        return self.report
+
+    async def _mission(self) -> None:
+        cfg = self.cfg
+        await self._boot()
+        self._to(Mode.CONNECTED, f"vehicle on {cfg.link.url}")
+        await self._ground_station()
+        await self._wait_ready()
+        while True:
+            if not cfg.mission.autostart:
+                await self._say("info", "flightstack ready: send START")
+                await self._start_asked.wait()
+                self._start_asked.clear()
+            if self.goal_ned is None:
+                raise LinkError("no goal: set mission.goal_lat_deg/goal_lon_deg or send START with lat/lon")
+            outcome = await self._fly()
+            self.report.outcome = outcome
+            if cfg.mission.exit_when_done or outcome in ("failsafe", "refused"):
+                return
+
+    async def _boot(self) -> None:
+        cfg = self.cfg
+        if self._planner is None:
+            pcfg = load_planners_config(repo_path(cfg.planner.planners_config))
+            self._planner = await asyncio.get_running_loop().run_in_executor(
+                self._plan_exec, lambda: make_planner(cfg.planner.planner, pcfg, repo_path(cfg.planner.model),
+                                                      cfg.planner.rtg, self.gate.check))
+        if self.frames is not None:
+            from flightstack.onboard_config import load_onboard_perception
+
+            perc = load_onboard_perception(repo_path(cfg.camera.perception_config))
+            obs = cfg.observation
+            vmap = dataclasses.replace(perc.voxel_map, shape=tuple(obs.shape), res_m=obs.res_m)
+            self.map = MapStage(DepthToCloud(perc.pointcloud, perc.mount), vmap, tuple(obs.shape), obs.res_m,
+                                cfg.camera.swept_radius_m)
+        await self.link.connect(cfg.link.url, cfg.link.connect_timeout_s)
+
+    async def _wait_ready(self) -> None:
+        cfg = self.cfg
+        try:
+            s = await self.link.wait_for(
+                lambda s: s.health_ok and s.home is not None and s.fix is not FixType.NONE
+                and s.age_s("pos_stamp_s") < cfg.link.telemetry_timeout_s, cfg.link.ready_timeout_s,
+                "PX4 healthy, home set, a 3D fix and position telemetry")
+        except (LinkError, asyncio.TimeoutError) as exc:
+            s = self.link.snapshot()
+            raise LinkError(f"vehicle not ready after {cfg.link.ready_timeout_s} s: health ok {s.health_ok}, home "
+                            f"{'set' if s.home is not None else 'unset'}, GPS {s.fix.value} ({exc})") from None
+        m = cfg.mission
+        if m.goal_lat_deg is not None and m.goal_lon_deg is not None:
+            self.goal_ned = self._goal_from(m.goal_lat_deg, m.goal_lon_deg, s.home)
+        self._spawn(self._pose_feed(), "pose-feed")
+        if self.map is not None and self.frames is not None:
+            self._spawn(self._map_loop(), "map")
+        self._to(Mode.READY, f"PX4 healthy, GPS {s.fix.value}, home set")
+        if m.autostart:
+            self._start_asked.set()
+
+    def _goal_from(self, lat: float, lon: float, home: GeoPoint) -> np.ndarray:
+        """A geodetic goal in PX4's local NED (through home), at the mission's altitude."""
+        ned = np.asarray(to_ned(lat, lon, home.alt_amsl_m, home), dtype=float).reshape(3)
+        ned = ned + np.nan_to_num(self.link.snapshot().home_ned_m)  # home's own local position (about 0)
+        ned[2] = float(np.nan_to_num(self.link.snapshot().home_ned_m[2])) - self.cfg.mission.takeoff_alt_m
+        return ned
+
+    async def _fly(self) -> str:
+        """One mission: arm, take off, plan to the goal in offboard, hold, land. Returns the outcome."""
+        cfg, link = self.cfg, self.link
+        self._abort = self._land = False
+        self._to(Mode.ARMING, "start")
+        try:
+            await link.arm()
+        except CommandRefused as exc:
+            self._to(Mode.FAILSAFE, f"arming refused: {exc.reason or exc.result}")
+            await self._say("error", f"arming refused: {exc.reason or exc.result}")
+            return "refused"
+        await link.wait_for(lambda s: s.armed, 5.0, "PX4 to report armed")
+        self._to(Mode.TAKEOFF, f"armed; climbing to {cfg.mission.takeoff_alt_m} m")
+        try:
+            await link.takeoff(cfg.mission.takeoff_alt_m)
+        except CommandRefused as exc:
+            self._to(Mode.FAILSAFE, f"takeoff refused: {exc.reason or exc.result}")
+            with contextlib.suppress(LinkError):
+                await link.disarm()
+            return "refused"
+        home_d = float(np.nan_to_num(link.snapshot().home_ned_m[2]))
+        want = home_d - cfg.mission.takeoff_alt_m
+        await link.wait_for(lambda s: s.pos_ned_m[2] < want + 0.15 and s.landed_state == "IN_AIR", 60.0,
+                            f"the climb to {cfg.mission.takeoff_alt_m} m")
+        outcome = await self._plan_to_goal()
+        if outcome != "failsafe":
+            await self._hold_then_land(outcome)
+        return outcome
+
+    async def _plan_to_goal(self) -> str:
+        cfg, link = self.cfg, self.link
+        s = link.snapshot()
+        now = self.clock()
+        hold = Trajectory.hold(now, s.pos_ned_m)
+        self.streamer = SetpointStreamer(link.send_setpoint, hold, cfg.streamer, clock=self.clock,
+                                         yaw_rad=s.yaw_rad if math.isfinite(s.yaw_rad) else 0.0,
+                                         setpoints=cfg.setpoints)
+        try:
+            await link.start_offboard(self.streamer, warmup_s=1.0, timeout_s=5.0)
+        except LinkError as exc:
+            self._to(Mode.FAILSAFE, f"offboard refused: {getattr(exc, 'reason', None) or exc}")
+            await self._leave_offboard()
+            return "failsafe"
+        self._planner.reset(self.goal_ned)
+        self._to(Mode.PLANNING, "offboard; planning to the goal")
+        start = self.now_s()
+        self.report.planning_s = (start, start)
+        planner_task = self._spawn(self._plan_loop(), "planner")
+        try:
+            outcome = await self._watch_planning(start)
+        finally:
+            planner_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await planner_task
+            self.report.planning_s = (start, self.now_s())
+        return outcome
+
+    async def _watch_planning(self, start_s: float) -> str:
+        """The watchdog of the planning phase: goal, time limit, operator, PX4 leaving offboard, stale telemetry."""
+        cfg, link = self.cfg, self.link
+        while True:
+            await asyncio.sleep(0.05)
+            s = link.snapshot()
+            age = s.age_s("pos_stamp_s", self.clock())
+            if age > cfg.link.telemetry_timeout_s:
+                self._to(Mode.FAILSAFE, f"position telemetry {age:.1f} s old")
+                await self._leave_offboard()
+                return "failsafe"
+            if s.flight_mode != "OFFBOARD":
+                self._to(Mode.FAILSAFE, f"PX4 left offboard: {s.flight_mode} ({s.status_text or 'no reason'})")
+                await self._close_streamer()
+                return "failsafe"
+            if self._abort:
+                self._to(Mode.HOLD, "operator: abort")
+                return "aborted"
+            if self._land:
+                return "aborted"
+            d = float(np.linalg.norm((s.pos_ned_m - self.goal_ned)[:2]))
+            if d < cfg.mission.goal_tolerance_m:
+                self._to(Mode.HOLD, f"goal reached ({d:.2f} m)")
+                return "goal"
+            if self.now_s() - start_s > cfg.mission.time_limit_s:
+                self._to(Mode.HOLD, f"time limit {cfg.mission.time_limit_s:g} s")
+                return "time_limit"
+
+    async def _hold_then_land(self, outcome: str) -> None:
+        """Hold in offboard at the commanded position, then (if asked) land."""
+        cfg = self.cfg
+        if self.streamer is not None:
+            self.streamer.hold_at_reference()
+        if self.mode is not Mode.HOLD:
+            self._to(Mode.HOLD, "operator: land" if self._land else outcome)
+        wait_s = cfg.mission.hold_s
+        if outcome == "aborted" and not self._land:
+            wait_s = math.inf  # an abort holds until the operator lands (or stops) it
+        t_end = self.clock() + wait_s
+        while self.clock() < t_end and not self._land:
+            await asyncio.sleep(0.05)
+            if self.link.snapshot().flight_mode != "OFFBOARD":
+                self._to(Mode.FAILSAFE, f"PX4 left offboard in hold: {self.link.snapshot().flight_mode}")
+                await self._close_streamer()
+                return
+        if not (cfg.mission.land_at_goal or self._land):
+            return
+        await self._leave_offboard()
+        self._to(Mode.LANDING, "operator: land" if self._land else f"{outcome}: landing")
+        await self.link.land()
+        await self.link.wait_for(lambda s: s.landed_state == "ON_GROUND" or not s.armed, 120.0, "the landing")
+        self._to(Mode.DONE, "landed")
+
+    async def _leave_offboard(self) -> None:
+        """PX4 to Hold (offboard stop), then the stream ends: never the reverse, or PX4 would follow MAVSDK's
+        re-sent last setpoint with no stream behind it."""
+        with contextlib.suppress(LinkError):
+            if self.link.snapshot().flight_mode == "OFFBOARD":
+                await self.link.stop_offboard()
+        await self._close_streamer()
+
+    async def _close_streamer(self) -> None:
+        if self.streamer is not None:
+            self.report.stream = dataclasses.asdict(self.streamer.stats())
+            await self.streamer.close()
+
+    async def _safe_stop(self, cause: str) -> None:
+        """Whatever was happening: a flying vehicle is left in PX4's Hold, the stream stopped."""
+        s = self.link.snapshot()
+        if self.streamer is not None and self.streamer.running and s.flight_mode == "OFFBOARD":
+            self.streamer.hold_at_reference()
+            await self._leave_offboard()
+            self._to(Mode.HOLD, f"stop: {cause}; PX4 holds")
+        await self._close_streamer()
+
+    async def _close(self) -> None:
+        tasks, self._tasks = self._tasks, []
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        for svc in self._services:
+            with contextlib.suppress(Exception):
+                await svc.close()
+        self._services = []
+        await self.link.close()
+        if self.frames is not None:
+            with contextlib.suppress(Exception):
+                self.frames.close()
+        self._map_exec.shutdown(wait=True, cancel_futures=True)
+        self._plan_exec.shutdown(wait=True, cancel_futures=True)
+
+    def _spawn(self, coro: Any, name: str, keep: bool = True) -> asyncio.Task:
+        """A task closed with the application; ``keep`` False: a short one (a status text), forgotten once done."""
+        task = asyncio.get_running_loop().create_task(coro, name=name)
+        self._tasks.append(task)
+        if not keep:
+            task.add_done_callback(lambda t: self._tasks.remove(t) if t in self._tasks else None)
+        return task
+
+    # ---- stages -----------------------------------------------------------------------------------------------
+
+    async def _pose_feed(self) -> None:
+        """Telemetry poses into the map's pose history (frames are placed by their stamp)."""
+        last = math.nan
+        while True:
+            s = self.link.snapshot()
+            if s.pos_stamp_s != last and math.isfinite(s.yaw_rad) and self.map is not None:
+                last = s.pos_stamp_s
+                self.map.push_pose(level_pose(s.pos_stamp_s, s.pos_ned_m, s.yaw_rad))
+            await asyncio.sleep(0.01)
+
+    async def _map_loop(self) -> None:
+        """Frames into the map, on the map thread, at most ``camera.rate_hz``."""
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.cfg.camera.rate_hz
+        next_t = self.clock()
+        while True:
+            frame = await loop.run_in_executor(self._map_exec, self.frames.read)
+            if frame is None or frame.stamp_s < next_t:
+                continue
+            next_t = frame.stamp_s + period * 0.9
+            await loop.run_in_executor(self._map_exec, self.map.integrate, frame)
+
+    async def _plan_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.cfg.planner.rate_hz
+        t_next = loop.time()
+        while True:
+            await self._plan_step(loop)
+            t_next += period
+            late = loop.time() - t_next
+            if late > 0:  # a step that overran: start the next now, on the new beat
+                t_next = loop.time()
+            await asyncio.sleep(max(0.0, t_next - loop.time()))
+
+    async def _plan_step(self, loop: asyncio.AbstractEventLoop) -> None:
+        cfg, s, streamer = self.cfg, self.link.snapshot(), self.streamer
+        now = self.clock()
+        t0 = time.perf_counter()
+        ref_pos, ref_vel, ref_acc = streamer.reference(now)
+        stray = float(np.linalg.norm(ref_pos - s.pos_ned_m))
+        if stray > cfg.mission.stray_limit_m:  # re-anchor: plan from where the vehicle is
+            ref_pos, ref_vel, ref_acc = s.pos_ned_m, s.vel_ned_m_s, np.nan_to_num(s.acc_ned_m_s2)
+        self._apply_rtg(now)
+        if self.map is not None:
+            win = await loop.run_in_executor(self._map_exec, self.map.window, now, s.pos_ned_m)
+            o_map, origin, known, struck = win.o_map, win.origin_ned_m, win.o_known, win.o_struck
+        else:  # no camera: nothing is known to be in the way, nor known to be free
+            shape = tuple(cfg.observation.shape)
+            o_map = np.zeros(shape, np.uint8)
+            from planner.observation import window_origin
+
+            origin, known, struck = window_origin(s.pos_ned_m, shape, cfg.observation.res_m), None, None
+        obs = build_observation(now, o_map, origin, ref_pos, ref_vel, ref_acc, self.goal_ned, cfg.observation,
+                                s.yaw_rad, known, struck)
+        result = await loop.run_in_executor(self._plan_exec, self._planner.plan, obs)
+        d = decide(result, obs, self.gate, streamer.source.plan, cfg.fallback)
+        self.report.plan_ms.append((time.perf_counter() - t0) * 1e3)
+        if d.new is None:
+            self.report.fallback_steps += 1
+            self.report.gated_steps += int(d.gated)
+        if d.flown is not streamer.source.plan:
+            streamer.set_plan(d.flown, d.withheld if d.reason == "unseen" else None)
+
+    def _apply_rtg(self, now: float) -> None:
+        set_rtg = getattr(self._planner, "set_rtg", None)
+        if set_rtg is None or self.params is None:
+            return
+        choice = choose_rtg(self.params, self._card_knob(), self.knob.read(now))
+        if not self.report.rtg or abs(self.report.rtg[-1][1] - choice.rtg) > 1e-6:
+            rtg = set_rtg(choice.rtg)
+            self.report.rtg.append((round(self.now_s(), 3), round(float(rtg), 4), choice.reason))
+
+    def _card_knob(self) -> Any:
+        return self._planner.knob  # the DT's card knob (only a DT has set_rtg)
+
+    # ---- ground station and RC --------------------------------------------------------------------------------
+
+    async def _ground_station(self) -> None:
+        from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkDirectServerAsync
+        from mavsdk.asyncio.plugins.param_server import ParamServerAsync
+
+        cfg = self.cfg
+        knob = getattr(self._planner, "knob", None)
+        if knob is not None:
+            lo, hi = sorted((knob.safe, knob.efficient))
+            rtg_knob = knob
+        else:  # an expert reads no RTG; the parameters still exist so that QGC shows the same set
+            from planner.dt.card import RTGKnob
+
+            rtg_knob, lo, hi = RTGKnob(0.0, 0.0, 0.0), 0.0, 0.0
+        specs = companion_params(rtg_knob, (lo, hi), cfg.planner.speed_max_m_s, 2.0)
+        self.params = ParamTable(specs)
+        if cfg.planner.rtg is not None and knob is not None:
+            self.params.set("FS_RTG", min(max(cfg.planner.rtg, lo), hi))
+        self.params.set("FS_RTG_SRC", int(RTGSource.RC if cfg.planner.rtg_source == "rc" else RTGSource.PARAM))
+        self.params.set("FS_RTG_CHAN", cfg.rc.channel)
+        comp = await self.link.server_component()
+        direct = MavlinkDirectServerAsync(comp)
+        params = ParamService(self.params, ParamServerAsync(comp), self._say, self._on_param, direct)
+        commands = OperatorCommands(direct, self._on_command, self._say, self.clock)
+        await params.start()
+        await commands.start()
+        self._services += [params, commands]
+        self._spawn(follow_rc_channels(self.link.mavlink_direct, self.knob, self.clock,
+                                       lambda r: self.rc_reading.put(r, r.stamp_s)), "rc-knob")
+
+    def _on_param(self, change: ParamChange) -> None:
+        if change.name == "FS_RTG_CHAN":
+            self.knob.set_channel(int(change.value))
+        elif change.name == "FS_SPEED_MAX":
+            self.gate.cfg = dataclasses.replace(self.gate.cfg, max_speed_m_s=min(self.cfg.gate.max_speed_m_s,
+                                                                                 float(change.value)))
+        if change.name in ("FS_RTG", "FS_RTG_SRC") and self.streamer is not None:
+            self._apply_rtg(self.clock())  # at once, not only at the next plan step
+
+    async def _on_command(self, req: CommandRequest) -> CommandVerdict:
+        if req.sender_system not in self.cfg.link.gcs_system_ids:  # forwarding puts every peer's traffic here
+            return CommandVerdict(False, f"{req.command.value} from system {req.sender_system} ignored")
+        if req.command is OperatorCommand.START:
+            if self.mode is not Mode.READY and not (self.mode is Mode.DONE and not self.cfg.mission.exit_when_done):
+                return CommandVerdict(False, f"start refused: {self.mode.value}")
+            lat, lon = req.params[4], req.params[5]
+            if not ((lat == 0 and lon == 0) or (math.isnan(lat) and math.isnan(lon))):  # 0/0 or NaN/NaN: none
+                if not (abs(lat) <= 90 and abs(lon) <= 180):  # NaN fails too
+                    return CommandVerdict(False, f"start refused: bad goal lat/lon {lat:g}, {lon:g}"[:50])
+                self.goal_ned = self._goal_from(lat, lon, self.link.snapshot().home)
+            if self.goal_ned is None:
+                return CommandVerdict(False, "start refused: no goal (param5/6 lat/lon)")
+            self._start_asked.set()
+            return CommandVerdict(True)
+        if req.command is OperatorCommand.ABORT_HOLD:
+            if self.mode is not Mode.PLANNING:
+                return CommandVerdict(False, f"abort: nothing to abort in {self.mode.value}")
+            self._abort = True
+            self.streamer.hold_at_reference()
+            return CommandVerdict(True)
+        if req.command is OperatorCommand.LAND:
+            if self.mode not in (Mode.PLANNING, Mode.HOLD):
+                return CommandVerdict(False, f"land refused: {self.mode.value}")
+            self._land = True
+            return CommandVerdict(True)
+        return CommandVerdict(False, "unknown command")
+
+
+def run_app(cfg: OnboardConfig, frames: FrameSource | None = None) -> AppReport:
+    """``flightstack run``: the application in the foreground with SIGINT/SIGTERM handled."""
+    return asyncio.run(FlightApp(cfg, frames).run(install_signals=True))
