@@ -41,3 +41,21 @@ setpoints:                    # what the stream feeds forward for the vehicle (f
 
 rc:
   channel: 6                  # FS_RTG_CHAN at boot: the RTG knob, 1000 us safe end .. 2000 us efficient end
+
+watchdog:                     # while flying offboard; hold: in offboard until fresh for recover_s; land / failsafe: PX4
+  depth: {max_age_s: 0.5, action: hold}       # frames fused into the map (only with a camera)
+  telemetry: {max_age_s: 0.3, action: hold}   # position; link.telemetry_timeout_s then fails safe
+  plan: {max_age_s: 1.5, action: hold}        # the planner's last completed step (a hung planner)
+  setpoint: {max_age_s: 0.1, action: failsafe}  # the 50 Hz stream (hold is not allowed: it needs the stream)
+  recover_s: 1.0
+  rate_hz: 20.0               # checks per second; also the loop guard's beat and systemd's WATCHDOG=1
+  loop_timeout_s: 0.5         # event loop silent this long in offboard: the guard thread stops offboard (PX4 Hold)
+
+geofence:                     # about home; plans must stay margin_m inside, the vehicle outside is a breach
+  shape: cylinder             # cylinder (radius_m) or box (half_extents_m north, east)
+  radius_m: 100.0
+  half_extents_m: [100.0, 100.0]
+  floor_m: 0.3                # altitude above home (take-off and landing are PX4's)
+  ceiling_m: 30.0
+  margin_m: 0.2
+  action: hold                # after a breach: hold, then leave offboard for PX4 hold, land or rtl

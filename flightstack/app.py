@@ -17,6 +17,18 @@ The mission is an explicit state machine: BOOT → CONNECTED → READY → ARMIN
 DONE, and FAILSAFE from anywhere; each transition is logged with its cause, kept in :attr:`FlightApp.transitions`
 and sent to the ground station as a status text. Stopping (SIGINT/SIGTERM, :meth:`FlightApp.request_stop`): hold,
 leave offboard, close every stage once; a second signal ends the process at once.
+
+Safety around the planner (safety/): the gate and the geofence judge every plan (:class:`safety.geofence.
+FencedGate`); a watchdog task at ``watchdog.rate_hz`` checks that depth frames, position telemetry, plan steps
+and the setpoint stream are fresh while flying offboard (a stale one: hold in offboard until it has been fresh for
+``recover_s``, or end the flight: FAILSAFE and PX4 Hold / Land), that the vehicle is inside the geofence (a breach:
+hold, leave offboard, then PX4 Hold / Land / Return), beats the loop guard (a thread that stops MAVSDK's offboard
+itself when the event loop hangs) and sends systemd ``WATCHDOG=1`` while everything it watches is fresh. Before
+arming, the DT model is checked against its card and the runtime, and the goal against the fence.
+
+systemd (Type=notify): ``READY=1`` once the vehicle link and the ground-station services are up (CONNECTED) —
+not at READY, which waits for PX4's health and a GPS fix for as long as that takes and must not fail the unit's
+start; ``STATUS=<mode>: <cause>`` at every transition; ``STOPPING=1`` on the way out.
 """
 
 from __future__ import annotations
@@ -37,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from control.geo import GeoPoint, to_ned
-from control.link import CommandRefused, FixType, LinkError, VehicleLink
+from control.link import OFFBOARD, CommandRefused, FixType, LinkError, VehicleLink
 from control.params import (
     CommandRequest,
     CommandVerdict,
@@ -56,11 +68,15 @@ from flightstack.onboard_config import OnboardConfig, repo_path
 from flightstack.stages import FrameSource, Latest, MapStage, level_pose
 from perception.pointcloud import DepthToCloud
 from planner.observation import build_observation
-from planner.protocol import Planner
+from planner.protocol import Planner, PlanResult
 from planner.registry import load_planners_config, make_planner
 from planner.trajectory import Trajectory
 from safety.decision import decide
 from safety.gate import Gate
+from safety.geofence import FencedGate, Geofence, GeofenceConfig
+from safety.model_check import check_model, model_hashes
+from safety.notify import Notifier
+from safety.watchdog import LoopGuard, Verdict, Watchdog, worst
 
 log = logging.getLogger("flightstack")
 
@@ -109,6 +125,22 @@ class AppReport:
     error: str | None = None
     planning_s: tuple[float, float] | None = None
     """(start, end) of the planning phase, seconds since the application started."""
+    watchdog: dict[str, int] = field(default_factory=dict)
+    """Watchdog interventions per input (depth, telemetry, plan, setpoint) while flying offboard."""
+    loop_guard_trips: int = 0
+    """Times the loop guard found the event loop hung in offboard and stopped offboard from its thread."""
+    fence_refusals: int = 0
+    """Plan steps whose plan the gate passed and the geofence refused (also in ``gated_steps``)."""
+    fence_breaches: int = 0
+    prearm_refusals: int = 0
+    planner_errors: int = 0
+    """Plan steps whose planner raised (the fallback flew)."""
+    camera_errors: int = 0
+    """Frame reads that raised (a camera gone)."""
+    fallback_at_s: list[float] = field(default_factory=list)
+    """When each plan step that left the fallback flying was decided (seconds since the start)."""
+    gps_losses: int = 0
+    """Starts refused before arming (the model, or a goal outside the geofence)."""
 
 
 class FlightApp:
@@ -116,7 +148,8 @@ class FlightApp:
 
     def __init__(self, cfg: OnboardConfig, frames: FrameSource | None = None,
                  clock: Callable[[], float] = time.monotonic, planner: Planner | None = None,
-                 on_transition: Callable[[Transition], None] | None = None) -> None:
+                 on_transition: Callable[[Transition], None] | None = None,
+                 wrap_planner: Callable[[Planner], Planner] | None = None) -> None:
         self.cfg, self.frames, self.clock = cfg, frames, clock
         self.t0 = clock()
         self.mode = Mode.BOOT
@@ -125,7 +158,15 @@ class FlightApp:
         self.link = VehicleLink(clock=clock)
         self.gate = Gate(dataclasses.replace(cfg.gate, max_speed_m_s=min(cfg.gate.max_speed_m_s,
                                                                          cfg.planner.speed_max_m_s)), cfg.fallback)
+        self.fence = Geofence(cfg.geofence)
+        self.checked = FencedGate(self.gate, self.fence)
+        """What every plan passes: the gate, then the fence."""
+        self.watchdog = Watchdog(cfg.watchdog)
+        self.guard = LoopGuard(cfg.watchdog.loop_timeout_s, self._guard_make_safe)
+        self.notifier = Notifier()
         self._planner = planner
+        self._wrap_planner = wrap_planner
+        """Wraps the planner once built (fault injection: ``flightstack sim --fault planner-crash@T``)."""
         self.goal_ned: np.ndarray | None = None
         self.knob = RCKnob(cfg.rc)
         self.rc_reading: Latest[KnobReading] = Latest()
@@ -142,6 +183,17 @@ class FlightApp:
         self._abort = False
         self._land = False
         self._signals = 0
+        self._held: set[str] = set()
+        """Inputs the watchdog holds the vehicle for (plans are made and checked, not flown)."""
+        self._acting_on: frozenset[str] = frozenset()
+        """Inputs whose staleness the watchdog acts on in this phase (none on the ground)."""
+        self._planning = False
+        self._end: tuple[str, str] | None = None
+        """(PX4 action after leaving offboard: hold, land or rtl; cause) where a safety check ends the flight."""
+        self._stream_cut = False
+        """The loop guard stopped offboard: no setpoint goes out again in this flight (it would restart
+        MAVSDK's re-sending)."""
+        self._model_hashes: dict[str, str] | None = None
 
     # ---- the state machine ------------------------------------------------------------------------------------
 
@@ -155,6 +207,7 @@ class FlightApp:
         self.report.transitions.append(tr)
         log.info("%s -> %s: %s", tr.src, tr.dst, cause)
         self.mode = mode
+        self.notifier.status(f"{mode.value}: {cause}")
         if self.on_transition is not None:
             self.on_transition(tr)
         self._spawn(self._say("info" if mode is not Mode.FAILSAFE else "error", f"{mode.value}: {cause}"),
@@ -188,7 +241,9 @@ class FlightApp:
         if install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, self._on_signal, sig.name)
+        self.guard.start()
         try:
+            self._spawn(self._watchdog_loop(), "watchdog")
             mission = asyncio.create_task(self._mission(), name="mission")
             stopper = asyncio.create_task(self._stop.wait(), name="stop-wait")
             done, _ = await asyncio.wait({mission, stopper}, return_when=asyncio.FIRST_COMPLETED)
@@ -206,7 +261,10 @@ class FlightApp:
                     log.error("mission failed: %s", self.report.error)
             await self._safe_stop(self._stop_cause or self.report.outcome)
         finally:
+            self.notifier.send("STOPPING=1")
             await self._close()
+            self.guard.close()
+            self.notifier.close()
             if install_signals:
                 for sig in (signal.SIGINT, signal.SIGTERM):
                     loop.remove_signal_handler(sig)
@@ -217,6 +275,7 @@ class FlightApp:
         await self._boot()
         self._to(Mode.CONNECTED, f"vehicle on {cfg.link.url}")
         await self._ground_station()
+        self.notifier.ready(f"CONNECTED: vehicle on {cfg.link.url}")
         await self._wait_ready()
         while True:
             if not cfg.mission.autostart:
@@ -236,7 +295,12 @@ class FlightApp:
             pcfg = load_planners_config(repo_path(cfg.planner.planners_config))
             self._planner = await asyncio.get_running_loop().run_in_executor(
                 self._plan_exec, lambda: make_planner(cfg.planner.planner, pcfg, repo_path(cfg.planner.model),
-                                                      cfg.planner.rtg, self.gate.check))
+                                                      cfg.planner.rtg, self.checked.check))
+        if self._wrap_planner is not None:
+            self._planner = self._wrap_planner(self._planner)
+        if cfg.planner.planner == "dt":  # what the planner loaded, for the pre-arm check to compare with
+            with contextlib.suppress(ValueError, OSError):
+                self._model_hashes = model_hashes(repo_path(cfg.planner.model))
         if self.frames is not None:
             from flightstack.onboard_config import load_onboard_perception
 
@@ -264,6 +328,8 @@ class FlightApp:
         self._spawn(self._pose_feed(), "pose-feed")
         if self.map is not None and self.frames is not None:
             self._spawn(self._map_loop(), "map")
+        self.set_geofence(cfg.geofence, s.home_ned_m)
+        self.watchdog.watch(["telemetry", *(["depth"] if self.map is not None else [])], self.clock())
         self._to(Mode.READY, f"PX4 healthy, GPS {s.fix.value}, home set")
         if m.autostart:
             self._start_asked.set()
@@ -279,7 +345,14 @@ class FlightApp:
         """One mission: arm, take off, plan to the goal in offboard, hold, land. Returns the outcome."""
         cfg, link = self.cfg, self.link
         self._abort = self._land = False
+        self._end, self._stream_cut = None, False
         self._to(Mode.ARMING, "start")
+        refusal = self._prearm_refusal()
+        if refusal is not None:
+            self.report.prearm_refusals += 1
+            self._to(Mode.FAILSAFE, f"pre-arm: {refusal}")
+            await self._say("error", f"arming refused: {refusal}")
+            return "refused"
         try:
             await link.arm()
         except CommandRefused as exc:
@@ -300,8 +373,10 @@ class FlightApp:
         await link.wait_for(lambda s: s.pos_ned_m[2] < want + 0.15 and s.landed_state == "IN_AIR", 60.0,
                             f"the climb to {cfg.mission.takeoff_alt_m} m")
         outcome = await self._plan_to_goal()
+        if self._end is not None:
+            return await self._end_flight()
         if outcome != "failsafe":
-            await self._hold_then_land(outcome)
+            outcome = await self._hold_then_land(outcome) or outcome
         return outcome
 
     async def _plan_to_goal(self) -> str:
@@ -309,9 +384,10 @@ class FlightApp:
         s = link.snapshot()
         now = self.clock()
         hold = Trajectory.hold(now, s.pos_ned_m)
-        self.streamer = SetpointStreamer(link.send_setpoint, hold, cfg.streamer, clock=self.clock,
+        self.streamer = SetpointStreamer(self._send_setpoint, hold, cfg.streamer, clock=self.clock,
                                          yaw_rad=s.yaw_rad if math.isfinite(s.yaw_rad) else 0.0,
                                          setpoints=cfg.setpoints)
+        self.guard.arm()  # from the first setpoint on, MAVSDK may re-send it by itself
         try:
             await link.start_offboard(self.streamer, warmup_s=1.0, timeout_s=5.0)
         except LinkError as exc:
@@ -322,10 +398,17 @@ class FlightApp:
         self._to(Mode.PLANNING, "offboard; planning to the goal")
         start = self.now_s()
         self.report.planning_s = (start, start)
+        self.watchdog.watch(["setpoint", "plan"], self.clock())
+        self._acting_on = frozenset(self.watchdog.watched)
+        self._planning = True
         planner_task = self._spawn(self._plan_loop(), "planner")
         try:
             outcome = await self._watch_planning(start)
         finally:
+            self._planning = False
+            self._held.clear()
+            self.watchdog.unwatch(["plan"])
+            self._acting_on = frozenset({"telemetry", "setpoint"})  # holding still: the map and plans rest
             planner_task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await planner_task
@@ -337,6 +420,8 @@ class FlightApp:
         cfg, link = self.cfg, self.link
         while True:
             await asyncio.sleep(0.05)
+            if self._end is not None:  # the watchdog or the fence ends the flight (_fly does it)
+                return "failsafe"
             s = link.snapshot()
             age = s.age_s("pos_stamp_s", self.clock())
             if age > cfg.link.telemetry_timeout_s:
@@ -360,8 +445,9 @@ class FlightApp:
                 self._to(Mode.HOLD, f"time limit {cfg.mission.time_limit_s:g} s")
                 return "time_limit"
 
-    async def _hold_then_land(self, outcome: str) -> None:
-        """Hold in offboard at the commanded position, then (if asked) land."""
+    async def _hold_then_land(self, outcome: str) -> str | None:
+        """Hold in offboard at the commanded position, then (if asked) land. Returns 'failsafe' where a safety
+        check ended the hold, else None."""
         cfg = self.cfg
         if self.streamer is not None:
             self.streamer.hold_at_reference()
@@ -373,17 +459,20 @@ class FlightApp:
         t_end = self.clock() + wait_s
         while self.clock() < t_end and not self._land:
             await asyncio.sleep(0.05)
+            if self._end is not None:
+                return await self._end_flight()
             if self.link.snapshot().flight_mode != "OFFBOARD":
                 self._to(Mode.FAILSAFE, f"PX4 left offboard in hold: {self.link.snapshot().flight_mode}")
                 await self._close_streamer()
-                return
+                return None
         if not (cfg.mission.land_at_goal or self._land):
-            return
+            return None
         await self._leave_offboard()
         self._to(Mode.LANDING, "operator: land" if self._land else f"{outcome}: landing")
         await self.link.land()
         await self.link.wait_for(lambda s: s.landed_state == "ON_GROUND" or not s.armed, 120.0, "the landing")
         self._to(Mode.DONE, "landed")
+        return None
 
     async def _leave_offboard(self) -> None:
         """PX4 to Hold (offboard stop), then the stream ends: never the reverse, or PX4 would follow MAVSDK's
@@ -397,6 +486,9 @@ class FlightApp:
         if self.streamer is not None:
             self.report.stream = dataclasses.asdict(self.streamer.stats())
             await self.streamer.close()
+        self.guard.disarm()
+        self.watchdog.unwatch(["setpoint", "plan"])
+        self._acting_on = frozenset()
 
     async def _safe_stop(self, cause: str) -> None:
         """Whatever was happening: a flying vehicle is left in PX4's Hold, the stream stopped."""
@@ -433,6 +525,136 @@ class FlightApp:
             task.add_done_callback(lambda t: self._tasks.remove(t) if t in self._tasks else None)
         return task
 
+    # ---- safety: pre-arm, watchdog, geofence, loop guard --------------------------------------------------------
+
+    def set_geofence(self, cfg: GeofenceConfig, home_ned_m: np.ndarray | None = None) -> None:
+        """Fence the flight with ``cfg`` about ``home_ned_m`` (PX4's local NED of home; None: the current home)."""
+        home = self.fence.home_ned_m if home_ned_m is None else home_ned_m
+        self.fence = Geofence(cfg, home)
+        self.checked.fence = self.fence
+
+    def _prearm_refusal(self) -> str | None:
+        """Why the vehicle must not arm for this start (short: a status text), or None."""
+        cfg = self.cfg
+        if cfg.planner.planner == "dt":
+            why = check_model(repo_path(cfg.planner.model), cfg.observation, cfg.planner.rate_hz,
+                              self._model_hashes)
+            if why is not None:
+                return why
+        if self.goal_ned is not None and not self.fence.contains(self.goal_ned, self.fence.cfg.margin_m)[0]:
+            return f"goal outside geofence ({self.fence.cfg.describe()})"
+        return None
+
+    @property
+    def _offboard(self) -> bool:
+        """Flying offboard on our stream (the watchdog and the fence act only then)."""
+        return (self.mode in (Mode.PLANNING, Mode.HOLD) and self.streamer is not None and self.streamer.running
+                and self.link.snapshot().flight_mode == "OFFBOARD")
+
+    async def _watchdog_loop(self) -> None:
+        """At ``watchdog.rate_hz``: beat the loop guard, check every watched input and the fence, ping systemd."""
+        period = 1.0 / self.cfg.watchdog.rate_hz
+        while True:
+            self.guard.beat()
+            now = self.clock()
+            s = self.link.snapshot()
+            self.watchdog.beat("telemetry", s.pos_stamp_s)
+            if self.streamer is not None and self.streamer.last is not None:
+                self.watchdog.beat("setpoint", self.streamer.last.stamp_s)
+            verdicts = self.watchdog.check(now)
+            if self._offboard and self._end is None:
+                self._on_verdicts([v for v in verdicts if v.name in self._acting_on])
+                self._check_fence(s)
+                if s.fix is FixType.NONE and math.isfinite(s.gps_stamp_s):  # no position source: land now
+                    self.report.gps_losses += 1
+                    self._request_end("land", "GPS fix lost")
+            if self.watchdog.fresh(now):  # systemd restarts a service whose inputs stay stale (WatchdogSec)
+                self.notifier.watchdog(time.monotonic())
+            await asyncio.sleep(period)
+
+    def _on_verdicts(self, verdicts: list[Verdict]) -> None:
+        for v in verdicts:
+            if v.new:
+                self.report.watchdog[v.name] = self.report.watchdog.get(v.name, 0) + 1
+                log.warning("%s: %s", v.cause, v.action)
+        w = worst(verdicts)
+        if w is None:
+            if self._held and self._planning:
+                names, self._held = ", ".join(sorted(self._held)), set()
+                self._to(Mode.PLANNING, f"watchdog: {names} fresh again")
+            return
+        if w.action == "hold":
+            stale = {v.name for v in verdicts}
+            if self._planning and not self._held:
+                self.streamer.hold_at_reference()
+                self._to(Mode.HOLD, w.cause)
+                self._spawn(self._say("warning", w.cause), "watchdog-text", keep=False)
+            if self._planning:
+                self._held = stale
+            return
+        self._request_end("land" if w.action == "land" else "hold", w.cause)
+
+    def _check_fence(self, s: Any) -> None:
+        if not math.isfinite(s.pos_stamp_s):
+            return
+        out = float(self.fence.outside_m(s.pos_ned_m)[0])
+        if out > 0.0:
+            self.report.fence_breaches += 1
+            self._request_end(self.fence.cfg.action, f"geofence breach: {out:.1f} m outside")
+
+    def _request_end(self, action: str, cause: str) -> None:
+        """End the flight (the mission does it at its next tick): brake in offboard now, then leave offboard and
+        hand the vehicle to PX4's ``action`` (hold, land, rtl)."""
+        if self._end is not None:
+            return
+        log.error("%s: ending the flight (PX4 %s)", cause, action)
+        self._end = (action, cause)
+        if self.streamer is not None:
+            self.streamer.hold_at_reference()
+
+    async def _end_flight(self) -> str:
+        """The flight a safety check ended: FAILSAFE, PX4's Hold (leaving offboard), then its Land or Return."""
+        action, cause = self._end
+        verb = {"hold": "holds", "land": "lands", "rtl": "returns"}[action]
+        self._to(Mode.FAILSAFE, f"{cause}; PX4 {verb}")
+        await self._leave_offboard()
+        try:
+            if action == "land":
+                await self.link.land()
+            elif action == "rtl":
+                await self.link.action.return_to_launch()
+        except Exception as exc:  # PX4 refusing leaves it in Hold, which is safe; say so
+            log.error("PX4 refused %s after %s: %s; it holds", action, cause, exc)
+            await self._say("error", f"{action} refused: PX4 holds")
+        return "failsafe"
+
+    async def _send_setpoint(self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray,
+                             yaw_deg: float) -> None:
+        if self._stream_cut:
+            raise LinkError("the loop guard stopped offboard: no more setpoints this flight")
+        await self.link.send_setpoint(pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_deg)
+
+    def _guard_make_safe(self, cause: str) -> None:
+        """The loop guard's action, on its own thread while the event loop hangs. MAVSDK's blocking offboard
+        ``stop()`` (the C library under ``OffboardAsync``, which releases the GIL) first ends MAVSDK's re-sending
+        of the last setpoint, then switches PX4 to Hold (DO_SET_MODE) and waits for the ack: it works on any
+        transport MAVSDK holds (serial on the Jetson), where a second MAVLink socket would not. Should the ack
+        not come, the stream is still gone and PX4's offboard-loss failsafe (COM_OF_LOSS_T) takes over."""
+        self._stream_cut = True
+        self.report.loop_guard_trips += 1
+        # the blocking plugins under MAVSDK's asyncio wrappers (control/link.py has no public handle on them)
+        offboard = getattr(self.link.offboard, "_plugin", None)
+        telemetry = getattr(self.link.telemetry, "_plugin", None)
+        if offboard is None:
+            raise LinkError("loop guard: no MAVSDK offboard plugin to stop")
+        mode = getattr(telemetry.flight_mode(), "name", "UNKNOWN") if telemetry is not None else "UNKNOWN"
+        if mode not in (OFFBOARD, "UNKNOWN"):  # the pilot or PX4 took over: their mode stands
+            log.critical("loop guard: %s; PX4 already in %s, stream cut", cause, mode)
+            return
+        self.notifier.status(f"loop guard: {cause}; PX4 Hold")
+        offboard.stop()
+        log.critical("loop guard: MAVSDK offboard stopped, PX4 to Hold")
+
     # ---- stages -----------------------------------------------------------------------------------------------
 
     async def _pose_feed(self) -> None:
@@ -451,11 +673,19 @@ class FlightApp:
         period = 1.0 / self.cfg.camera.rate_hz
         next_t = self.clock()
         while True:
-            frame = await loop.run_in_executor(self._map_exec, self.frames.read)
+            try:
+                frame = await loop.run_in_executor(self._map_exec, self.frames.read)
+            except Exception as exc:  # the camera gone: the depth goes stale and the watchdog acts; keep trying
+                self.report.camera_errors += 1
+                if self.report.camera_errors == 1 or self.report.camera_errors % 50 == 0:
+                    log.error("camera: %s: %s", type(exc).__name__, exc)
+                await asyncio.sleep(0.1)
+                continue
             if frame is None or frame.stamp_s < next_t:
                 continue
             next_t = frame.stamp_s + period * 0.9
             await loop.run_in_executor(self._map_exec, self.map.integrate, frame)
+            self.watchdog.beat("depth", frame.stamp_s)  # the map is as fresh as the frame's capture
 
     async def _plan_loop(self) -> None:
         loop = asyncio.get_running_loop()
@@ -489,12 +719,24 @@ class FlightApp:
             origin, known, struck = window_origin(s.pos_ned_m, shape, cfg.observation.res_m), None, None
         obs = build_observation(now, o_map, origin, ref_pos, ref_vel, ref_acc, self.goal_ned, cfg.observation,
                                 s.yaw_rad, known, struck)
-        result = await loop.run_in_executor(self._plan_exec, self._planner.plan, obs)
-        d = decide(result, obs, self.gate, streamer.source.plan, cfg.fallback)
+        try:
+            result = await loop.run_in_executor(self._plan_exec, self._planner.plan, obs)
+        except Exception as exc:  # a planner that crashes leaves the fallback flying from this very step
+            self.report.planner_errors += 1
+            log.error("planner failed: %s: %s", type(exc).__name__, exc)
+            result = PlanResult(None, getattr(self._planner, "name", "planner"), reasons=("planner_error",))
+        d = decide(result, obs, self.checked, streamer.source.plan, cfg.fallback)
         self.report.plan_ms.append((time.perf_counter() - t0) * 1e3)
+        self.watchdog.beat("plan", now)  # the step is done: what flies was decided (a refusal is the fallback's)
         if d.new is None:
             self.report.fallback_steps += 1
+            self.report.fallback_at_s.append(round(self.now_s(), 4))
             self.report.gated_steps += int(d.gated)
+            if d.gated and d.reason == "geofence":
+                self.report.fence_refusals += 1
+                log.warning("plan refused: it leaves the geofence (%s)", self.fence.cfg.describe())
+        if self._held or self._end is not None:  # held by the watchdog: plans are made and judged, not flown
+            return
         if d.flown is not streamer.source.plan:
             streamer.set_plan(d.flown, d.withheld if d.reason == "unseen" else None)
 
@@ -566,7 +808,7 @@ class FlightApp:
             self._start_asked.set()
             return CommandVerdict(True)
         if req.command is OperatorCommand.ABORT_HOLD:
-            if self.mode is not Mode.PLANNING:
+            if self.mode is not Mode.PLANNING and not self._held:
                 return CommandVerdict(False, f"abort: nothing to abort in {self.mode.value}")
             self._abort = True
             self.streamer.hold_at_reference()

@@ -77,8 +77,8 @@ def _add_flight_flags(p: argparse.ArgumentParser, sensing: tuple[str, ...], defa
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from learning.planners import PLANNER_NAMES, SENSING_NAMES
-    from sim.worlds import SUITES
+    from flightstack.usage import SENSING_NAMES, SUITES
+    from planner.registry import PLANNER_NAMES
 
     planners = ", ".join(PLANNER_NAMES)
     p = _Parser(prog="flightstack", description="DT local planner: simulation, evaluation and the onboard stack.")
@@ -117,17 +117,29 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--onboard-config", default=None, metavar="YAML",
                     help="the application's config (default: config/onboard.yaml)")
     sm.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    sm.add_argument("--fault", action="append", default=[], metavar="NAME@T",
+                    help="inject a fault T s after the start (repeatable): camera-stall, camera-drop, "
+                         "telemetry-stall, planner-crash, planner-nan, planner-bad, loop-hang, offboard-reject, "
+                         "geofence-breach, rc-loss, gps-degrade, sigterm; summary.json says what the stack did")
+
+    rl = sub.add_parser("reliability", help="fly every fault against the simulated PX4 and write the report "
+                                            "(docs/reliability.md)")
+    rl.add_argument("--out", default="runs/reliability.md", metavar="MD", help="the report (a .md file)")
+    rl.add_argument("--planner", default="dt", choices=PLANNER_NAMES)
+    rl.add_argument("--bad-episodes", type=int, default=10, metavar="N",
+                    help="worlds planner-bad is flown in (its zero-collision bar)")
 
     rn = sub.add_parser("run", help="the onboard application: connect to PX4, serve QGroundControl, fly the mission")
     rn.add_argument("--config", default=None, metavar="YAML", help="default: config/onboard.yaml")
     rn.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
 
-    from flightstack import sim_cmds, vehicle_cmd
+    from flightstack import config_cmd, sim_cmds, vehicle_cmd
     from flightstack.learn_cmds import add_parsers
 
     add_parsers(sub)
     sim_cmds.add_parsers(sub)
     vehicle_cmd.add_parser(sub)
+    config_cmd.add_parser(sub)
 
     rs = sub.add_parser("results", help="held-out evaluation of the DT beside the experts -> runs/results/report.md")
     _add_dt_flags(rs, "A,B,...", "comma-separated RTG values, at least two (>= 5 for the trend; default: "
@@ -148,9 +160,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also rewrite the shipped-model block of this README from the figures, e.g. README.md")
 
     bn = sub.add_parser("bench", help="speed figures as JSON")
-    bn.add_argument("what", choices=["planner", "experts", "perception"],
+    bn.add_argument("what", choices=["planner", "experts", "perception", "startup"],
                     help="planner: the DT's whole plan step and its networks (onnxruntime vs torch); experts: each "
-                         "expert's plan step; perception: the depth -> map chain")
+                         "expert's plan step; perception: the depth -> map chain; startup: the onboard application "
+                         "from a cold interpreter to ready (time, peak RSS)")
     bn.add_argument("--steps", type=int, default=60, help="samples per figure")
     bn.add_argument("--model", default=None, help="bench planner: model directory (default models/dt-default)")
     return p
@@ -296,7 +309,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if not args.fast:
         from flightstack.sim_cmds import cmd_sim_mavlink
 
-        return cmd_sim_mavlink(args)
+        dt = _dt_options(args, [args.planner], one_rtg=True, hint=" (or fly an expert: --planner medial)")
+        return cmd_sim_mavlink(args, dt, _sim_config(args), _command(args),
+                               _shown(dt.model_dir) if dt.model_dir else None)
     if args.vehicle is not None:
         raise UsageError("--vehicle: the in-process loop (--fast) flies no MAVLink vehicle; leave out --fast")
     from learning.evaluation import run_eval
@@ -383,6 +398,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         except CardError as exc:
             raise UsageError(f"--model: {exc}") from None
         figures = bench_dt(model, args.steps)
+    elif args.what == "startup":
+        from flightstack.bench_startup import bench_startup
+
+        figures = bench_startup()
     else:
         from perception.bench import bench_perception
         from sim.camera import bench_renderer
@@ -393,6 +412,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from flightstack.config_cmd import cmd_config
     from flightstack.learn_cmds import cmd_collect, cmd_train
     from flightstack.sim_cmds import cmd_fit_dynamics
     from flightstack.vehicle_cmd import cmd_vehicle
@@ -401,10 +421,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
-    from flightstack.sim_cmds import cmd_run
+    from flightstack.sim_cmds import cmd_reliability, cmd_run
 
     handlers = {"eval": cmd_eval, "sim": cmd_sim, "run": cmd_run, "bench": cmd_bench, "collect": cmd_collect,
-                "train": cmd_train, "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle}
+                "train": cmd_train, "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle,
+                "config": cmd_config, "reliability": cmd_reliability}
     try:
         return handlers[args.cmd](args)
     except (UsageError, ConfigError) as exc:

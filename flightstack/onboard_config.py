@@ -1,6 +1,6 @@
 """``config/onboard.yaml``: what the flight application (``flightstack run``) needs — the vehicle link, the mission,
-the planner, the setpoint stream, the RC knob and the stages' rates. Every key optional; strict like every config
-(an unknown key or a value out of range names the file and the key)."""
+the planner, the setpoint stream, the RC knob, the stages' rates, the watchdog and the geofence. Every key optional;
+strict like every config (an unknown key or a value out of range names the file and the key)."""
 
 from __future__ import annotations
 
@@ -19,6 +19,8 @@ from planner.observation import ObservationConfig
 from planner.registry import PLANNER_NAMES
 from safety.fallback import FallbackConfig
 from safety.gate import GateConfig
+from safety.geofence import GeofenceConfig
+from safety.watchdog import WatchdogConfig
 
 RTG_SOURCES = ("param", "rc")
 
@@ -106,6 +108,14 @@ class OnboardConfig:
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     gate: GateConfig = field(default_factory=GateConfig)
     fallback: FallbackConfig = field(default_factory=FallbackConfig)
+    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
+    geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
+
+    def __post_init__(self) -> None:
+        g, alt = self.geofence, self.mission.takeoff_alt_m
+        if not g.floor_m + g.margin_m <= alt <= g.ceiling_m - g.margin_m:
+            raise ValueError(f"mission.takeoff_alt_m: {alt} m is outside the geofence's altitudes "
+                             f"{g.floor_m + g.margin_m:g}..{g.ceiling_m - g.margin_m:g} m (floor/ceiling less margin)")
 
 
 ONBOARD_YAML = CONFIG_DIR / "onboard.yaml"

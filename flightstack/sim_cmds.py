@@ -59,24 +59,22 @@ def cmd_fit_dynamics(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_sim_mavlink(args: argparse.Namespace) -> int:
-    """`flightstack sim`: the onboard application over MAVLink against the simulated PX4 (or ``--vehicle``)."""
+def cmd_sim_mavlink(args: argparse.Namespace, dt, sim, command: str, model: str | None) -> int:
+    """`flightstack sim`: the onboard application over MAVLink against the simulated PX4 (or ``--vehicle``);
+    ``dt``, ``sim``, ``command`` and ``model`` are the command line's, checked and resolved by flightstack.cli."""
     import dataclasses
 
-    from flightstack.cli import _command, _dt_options, _shown, _sim_config
     from flightstack.onboard_config import load_onboard_config
     from flightstack.sim_flight import fly_over_mavlink
     from learning.settings import load_perception_config
     from sim.world import World
     from sim.worlds import make_world
 
-    dt = _dt_options(args, [args.planner], one_rtg=True, hint=" (or fly an expert: --planner medial)")
     if dt.rtg_switch:
         raise UsageError("--rtg-switch: the MAVLink flight takes its RTG from FS_RTG or the RC knob; fly the switch "
                          "with --fast")
     if args.sensing == "oracle":
         raise UsageError("--sensing oracle: the onboard stack sees through its camera; add --fast for the oracle")
-    sim = _sim_config(args)
     out = Path(args.out)
     check_out_dir(out)
     cfg = load_onboard_config(args.onboard_config)
@@ -90,15 +88,23 @@ def cmd_sim_mavlink(args: argparse.Namespace) -> int:
                                     stray_limit_m=ep.stray_limit_m))
     perc = load_perception_config()
     world = World(make_world(args.suite, args.seed, sim.worlds))
+    from flightstack.sim_faults import parse_fault
+
+    try:
+        faults = tuple(parse_fault(f) for f in args.fault)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if faults and args.vehicle is not None:
+        raise UsageError("--fault: faults are injected into the simulated PX4; leave out --vehicle")
     out.mkdir(parents=True, exist_ok=True)
     result = fly_over_mavlink(world, cfg, sim.dynamics, perc.sim_camera, perc.mount, ep.vehicle_radius_m,
-                              args.vehicle, args.seed, progress=not args.quiet)
+                              args.vehicle, args.seed, progress=not args.quiet, faults=faults)
     summary = dict(result.summary)
     files = {"summary": str(out / "summary.json"), "flight": str(out / "flight.json"),
              "plot": str(out / f"{args.suite}-{args.seed}.png")}
     summary.update(planner=args.planner, rtg=result.report.rtg[0][1] if result.report.rtg else None,
-                   model=_shown(dt.model_dir) if dt.model_dir else None, suite=args.suite, seed=args.seed,
-                   dynamics=args.dynamics or "the sim YAML's", command=_command(args), files=files)
+                   model=model, suite=args.suite, seed=args.seed, dynamics=args.dynamics or "the sim YAML's",
+                   command=command, files=files)
     (out / "flight.json").write_text(json.dumps({"world": world.spec.to_json(), "t": result.monitor.t,
                                                  "pos": result.monitor.pos, "collision": result.monitor.collision,
                                                  "plan_ms": result.report.plan_ms}) + "\n")
@@ -160,3 +166,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(json.dumps({"outcome": report.outcome, "error": report.error,
                       "transitions": [t.to_json() for t in report.transitions]}, indent=2))
     return 0 if report.outcome in ("goal", "stopped", "aborted", "time_limit") else 1
+
+
+def cmd_reliability(args: argparse.Namespace) -> int:
+    """`flightstack reliability`: every fault against the simulated PX4, then the report."""
+    from flightstack.reliability import write_reliability
+
+    out = Path(args.out)
+    if out.suffix != ".md":
+        raise UsageError(f"--out {out}: the report is a Markdown file; give a path ending in .md")
+    if args.bad_episodes < 1:
+        raise UsageError(f"--bad-episodes: must be at least 1, got {args.bad_episodes}")
+    check_out_dir(out.parent if str(out.parent) else Path("."), "--out")
+    report = write_reliability(out, args.planner, args.bad_episodes, " ".join(["flightstack", *args.argv]))
+    print(json.dumps(report["summary"], indent=2))
+    print(f"report: {out}")
+    return 0 if report["summary"]["all_held"] else 1

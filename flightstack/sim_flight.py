@@ -55,7 +55,18 @@ class SimFrames:
         self._next = time.monotonic()
         self._closed = threading.Event()
 
+    stalled = False
+    """Fault camera-stall: no frames come (reads wait and give nothing)."""
+    dropped = False
+    """Fault camera-drop: the camera is gone (reads raise)."""
+
     def read(self) -> DepthFrame | None:
+        if self.dropped:
+            self._closed.wait(0.05)
+            raise RuntimeError("simulated D455 disconnected (fault camera-drop)")
+        if self.stalled:
+            self._closed.wait(1.0 / self.rate_hz)
+            return None
         self._next += 1.0 / self.rate_hz
         wait = self._next - time.monotonic()
         if wait < 0:
@@ -91,30 +102,36 @@ class MavlinkFlightResult:
 
 def fly_over_mavlink(world: World, cfg: OnboardConfig, dyn_cfg: Any, cam: Any,
                      mount: CameraMount, vehicle_radius_m: float, vehicle_url: str | None = None,
-                     seed: int = 0, progress: bool = True, planner: Any = None) -> MavlinkFlightResult:
+                     seed: int = 0, progress: bool = True, planner: Any = None,
+                     faults: tuple = ()) -> MavlinkFlightResult:
     """Fly ``world`` with the application over MAVLink; the simulated PX4 (``vehicle_url`` None) is started and
-    stopped here."""
+    stopped here. ``faults``: :class:`flightstack.sim_faults.Fault` to inject (the simulated PX4's need it)."""
     px4 = None
+    names = {f.name for f in faults}
     if vehicle_url is None:
         from sim.vehicle_process import SimPX4Process
 
-        api = free_udp_port()
-        px4 = SimPX4Process(dyn_cfg, api_port=api, gcs_port=free_udp_port(), seed=seed,
-                            yaw_rad=float(np.arctan2(*(world.goal - world.start)[1::-1])))
+        api, gcs = free_udp_port(), free_udp_port()
+        extra = {"gps_fix_type": 6} if "gps-degrade" in names else {}  # RTK fixed, to degrade from
+        px4 = SimPX4Process(dyn_cfg, api_port=api, gcs_port=gcs, seed=seed,
+                            yaw_rad=float(np.arctan2(*(world.goal - world.start)[1::-1])), **extra)
+        px4.gcs_port = gcs
         cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, url=f"udpin://127.0.0.1:{api}"))
         px4.start()
     else:
         cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, url=vehicle_url))
     cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, autostart=True, exit_when_done=True))
+    if "rc-loss" in names:
+        cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, rtg_source="rc"))
     try:
-        return asyncio.run(_fly(world, cfg, cam, mount, vehicle_radius_m, px4, seed, progress, planner))
+        return asyncio.run(_fly(world, cfg, cam, mount, vehicle_radius_m, px4, seed, progress, planner, faults))
     finally:
         if px4 is not None:
             px4.stop()
 
 
 async def _fly(world: World, cfg: OnboardConfig, cam: Any, mount: CameraMount, radius_m: float,
-               px4: Any, seed: int, progress: bool, planner: Any) -> MavlinkFlightResult:
+               px4: Any, seed: int, progress: bool, planner: Any, faults: tuple = ()) -> MavlinkFlightResult:
     from sim.camera import SimDepthCamera
 
     wall0 = time.perf_counter()
@@ -143,8 +160,25 @@ async def _fly(world: World, cfg: OnboardConfig, cam: Any, mount: CameraMount, r
             frames.offset = offset.copy()
             app.goal_ned = world.goal - offset
 
-    app = FlightApp(cfg, frames, planner=planner, on_transition=on_transition)
+    wrap = None
+    planner_faults = [f for f in faults if f.name.startswith("planner-")]
+    if planner_faults:
+        from flightstack.sim_faults import FaultyPlanner
+
+        def wrap(p: Any) -> Any:
+            faulty = FaultyPlanner(p, planner_faults[0].name)
+            faulty.clock = app.now_s
+            injector.faulty = faulty
+            return faulty
+
+    app = FlightApp(cfg, frames, planner=planner, on_transition=on_transition, wrap_planner=wrap)
     monitor = Monitor()
+    injector = None
+    if faults:
+        from flightstack.sim_injector import Injector
+
+        injector = Injector(app, px4, frames, faults, asyncio.get_running_loop())
+        injector.start()
     run = asyncio.create_task(app.run(install_signals=True))
     watch = asyncio.create_task(_watch(app, px4, world, offset, radius_m, monitor, progress))
     try:
@@ -153,7 +187,11 @@ async def _fly(world: World, cfg: OnboardConfig, cam: Any, mount: CameraMount, r
         watch.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await watch
+        if injector is not None:
+            injector.stop()
     summary = _summary(world, cfg, app, report, monitor, px4, time.perf_counter() - wall0)
+    if injector is not None:
+        summary["faults"] = [o.to_json() for o in injector.outcomes]
     return MavlinkFlightResult(summary, report, monitor)
 
 
@@ -204,6 +242,11 @@ def _summary(world: World, cfg: OnboardConfig, app: FlightApp, report: AppReport
         "plan_ms_p50": round(float(np.percentile(ms, 50)), 2), "plan_ms_p99": round(float(np.percentile(ms, 99)), 2),
         "n_plans": len(report.plan_ms), "fallback_steps": report.fallback_steps, "gated_steps": report.gated_steps,
         "collision": monitor.collision, "mode_transitions": [tr.to_json() for tr in report.transitions],
+        "interventions": {"gate_refusals": report.gated_steps, "fallback_steps": report.fallback_steps,
+                          "watchdog": report.watchdog, "loop_guard_trips": report.loop_guard_trips,
+                          "fence_refusals": report.fence_refusals, "fence_breaches": report.fence_breaches,
+                          "prearm_refusals": report.prearm_refusals, "planner_errors": report.planner_errors,
+                          "camera_errors": report.camera_errors, "gps_losses": report.gps_losses},
         "rtg": [{"t_s": a, "rtg": b, "why": c} for a, b, c in report.rtg], "wall_s": round(wall_s, 2),
         "vehicle": cfg.link.url,
     }

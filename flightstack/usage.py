@@ -37,6 +37,11 @@ def check_out_dir(out: Path, flag: str = "--out") -> None:
         d.rmdir()
 
 
+SUITES = ("grid", "random")
+"""The world suites (``sim.worlds.SUITES``; named here so that the onboard command line needs no simulator)."""
+SENSING_NAMES = ("oracle", "camera")
+"""The map sources of the offline loop (``learning.planners.SENSING_NAMES``)."""
+
 RTG_LIST_FORM = "RTG values A,B,... e.g. 9.5,16.5"
 RTG_SWITCH_FORM = "T:R0:R1, fly RTG R0 until T s after the start, then R1, e.g. 15:9.5:16.5"
 

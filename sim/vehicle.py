@@ -280,7 +280,7 @@ class SimPX4:
                 if hz <= 0.0 or now < self._due[name].get(stream, 0.0):
                     continue
                 self._due[name][stream] = max(self._due[name].get(stream, now) + 1.0 / hz, now)
-                if stalled and (stream == "HEARTBEAT") != (not keep_hb):
+                if stalled and (stream != "HEARTBEAT") == keep_hb:  # keep_hb: only HEARTBEAT goes on
                     continue
                 msg = BUILDERS[stream](snap)
                 if msg is not None:

@@ -75,6 +75,10 @@ class SimPX4Process:
             raise RuntimeError(f"simulated PX4: {what}: {value}")
         return value
 
+    def hook(self, name: str, *args: Any) -> Any:
+        """Call one of the vehicle's methods by name, e.g. its fault hooks: ``hook("stall_telemetry", 5.0)``."""
+        return self._ask(name, *args)
+
     def truth(self) -> VehicleState:
         return self._ask("truth")
 

@@ -305,3 +305,12 @@ def test_sim_flies_the_vehicle_preset_it_is_given_and_names_it(tmp_path, capsys,
     assert paths["ideal"] != paths["px4_sih"]  # another vehicle flew the same plans differently
     code, err = _run(["sim", "--fast", "--dynamics", "nope", "--out", str(tmp_path / "x")], capsys)
     assert code == 2 and "no such preset" in err[0] and "px4_sih" in err[0]
+
+
+def test_the_command_lines_names_are_the_simulators():
+    """The command line names suites and map sources without importing the simulator (flightstack run)."""
+    from flightstack.usage import SENSING_NAMES, SUITES
+    from learning.planners import SENSING_NAMES as OFFLINE_SENSING
+    from sim.worlds import SUITES as WORLD_SUITES
+
+    assert SUITES == WORLD_SUITES and SENSING_NAMES == OFFLINE_SENSING

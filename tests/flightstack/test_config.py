@@ -27,7 +27,7 @@ def test_out_of_range_and_wrong_type_are_named():
 def test_file_errors_name_the_file(tmp_path):
     bad = tmp_path / "sim.yaml"
     bad.write_text("episode: {time_limit_s: -1}\n")
-    with pytest.raises(ConfigError, match=r"sim\.yaml: episode\.time_limit_s"):
+    with pytest.raises(ConfigError, match=r"sim\.yaml:1: episode\.time_limit_s"):
         load(SimConfig, bad)
     bad.write_text("episode: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
