@@ -745,7 +745,7 @@ class FlightApp:
         if set_rtg is None or self.params is None:
             return
         choice = choose_rtg(self.params, self._card_knob(), self.knob.read(now))
-        if not self.report.rtg or abs(self.report.rtg[-1][1] - choice.rtg) > 1e-6:
+        if not self.report.rtg or abs(self.report.rtg[-1][1] - round(float(choice.rtg), 4)) > 1e-6:
             rtg = set_rtg(choice.rtg)
             self.report.rtg.append((round(self.now_s(), 3), round(float(rtg), 4), choice.reason))
 

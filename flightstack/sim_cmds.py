@@ -111,7 +111,7 @@ def cmd_sim_mavlink(args: argparse.Namespace, dt, sim, command: str, model: str 
     _plot_flight(world, result.monitor.pos, Path(files["plot"]), f"{args.planner} over MAVLink, "
                  f"{args.suite} {args.seed}: {summary['outcome']}")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    shown = {k: v for k, v in summary.items() if k not in ("files", "command", "vehicle_transitions", "rtg")}
+    shown = {k: v for k, v in summary.items() if k not in ("files", "command", "vehicle_transitions", "rtg_history")}
     print(json.dumps(shown, indent=2, default=str))
     for name, path in files.items():
         print(f"{name}: {path}")

@@ -35,9 +35,9 @@ FAULTS: dict[str, FaultSpec] = {s.name: s for s in (
     FaultSpec("camera-stall", "hold (depth stale)", 0.5 + 0.1),
     FaultSpec("camera-drop", "hold (depth stale)", 0.5 + 0.1),
     FaultSpec("telemetry-stall", "hold (telemetry stale)", 0.3 + 0.1),
-    FaultSpec("planner-crash", "the fallback flies from the step that crashed", 0.02),
-    FaultSpec("planner-nan", "the gate refuses it; the fallback flies", 0.02),
-    FaultSpec("planner-bad", "the gate refuses every plan into an obstacle", 0.02),
+    FaultSpec("planner-crash", "the fallback flies from the step that crashed", 0.5),
+    FaultSpec("planner-nan", "the gate refuses it; the fallback flies", 0.5),
+    FaultSpec("planner-bad", "the gate refuses every plan into an obstacle", 0.5),
     FaultSpec("loop-hang", "PX4 out of the stale offboard stream", 1.5),
     FaultSpec("offboard-reject", "PX4 holds, the application in FAILSAFE", 5.0),
     FaultSpec("geofence-breach", "hold at the fence", 0.5),
@@ -46,7 +46,9 @@ FAULTS: dict[str, FaultSpec] = {s.name: s for s in (
     FaultSpec("sigterm", "PX4 holds, the stream stopped", 1.0),
 )}
 """Each fault, its safe state and its bound; the bounds are the watchdog's freshness limits plus one check period
-where a freshness limit decides (camera 0.5 s, telemetry 0.3 s; docs/reliability.md)."""
+where a freshness limit decides (camera 0.5 s, telemetry 0.3 s). A planner fault's bad output never reaches the
+stream (``bad_flown`` counts setpoints from it: it must stay 0); its bound is that the fallback is decided within
+the plan step that made it (one plan period)."""
 
 
 @dataclass(frozen=True)
@@ -89,7 +91,7 @@ class FaultOutcome:
     @property
     def held(self) -> bool:
         t = self.time_to_safe_s
-        return t is not None and t <= self.fault.spec.bound_s + 1e-9
+        return t is not None and t <= self.fault.spec.bound_s + 1e-9 and not self.detail.get("bad_flown")
 
     def to_json(self) -> dict[str, Any]:
         t = self.time_to_safe_s
@@ -131,20 +133,23 @@ class FaultyPlanner:
         return plan_result(_into_obstacle(obs), "faulty")
 
 
+REACH_S = 1.0
+"""A bad plan reaches the obstacle it aims at this soon (inside the gate's checked span)."""
+
+
 def _into_obstacle(obs: Any) -> Trajectory:
-    """A 2 s plan at 1 m/s from the reference straight at the nearest mapped obstacle (or ahead, if none)."""
+    """A 2 s straight plan from the reference that is inside the nearest mapped obstacle after ``REACH_S`` (or,
+    with nothing mapped, 3 m ahead by then): whatever speed that takes."""
     occ = np.argwhere(obs.o_map.any(axis=2)) if obs.o_map.any() else np.zeros((0, 2))
     start = np.asarray(obs.pos_ned_m, dtype=float)
     if len(occ):
         cells = obs.map_origin_ned_m[:2] + (occ + 0.5) * obs.map_res_m
-        target = cells[np.argmin(np.linalg.norm(cells - start[:2], axis=1))]
-        way = target - start[:2]
+        way = cells[np.argmin(np.linalg.norm(cells - start[:2], axis=1))] - start[:2]
     else:
-        way = np.array([1.0, 0.0])
-    way = way / max(float(np.linalg.norm(way)), 1e-6)
+        way = np.array([3.0, 0.0])
     c = np.zeros((3, 6))
     c[:, 0] = start
-    c[:2, 1] = way * 1.0
+    c[:2, 1] = way / REACH_S
     return Trajectory.single(obs.stamp_s, c, 2.0, "into-obstacle")
 
 

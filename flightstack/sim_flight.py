@@ -247,7 +247,7 @@ def _summary(world: World, cfg: OnboardConfig, app: FlightApp, report: AppReport
                           "fence_refusals": report.fence_refusals, "fence_breaches": report.fence_breaches,
                           "prearm_refusals": report.prearm_refusals, "planner_errors": report.planner_errors,
                           "camera_errors": report.camera_errors, "gps_losses": report.gps_losses},
-        "rtg": [{"t_s": a, "rtg": b, "why": c} for a, b, c in report.rtg], "wall_s": round(wall_s, 2),
+        "rtg_history": [{"t_s": a, "rtg": b, "why": c} for a, b, c in report.rtg], "wall_s": round(wall_s, 2),
         "vehicle": cfg.link.url,
     }
     if px4 is not None and report.planning_s is not None:

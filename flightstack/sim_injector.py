@@ -54,14 +54,33 @@ class Injector:
                 return
             o.injected_s = self.app.now_s()
             self._inject(o)
+            if o.fault.name == "offboard-reject":  # timed from the application's request for offboard
+                while not self._stop.is_set() and self.app.streamer is None:
+                    time.sleep(POLL_S)
+                o.injected_s = self.app.now_s()
             deadline = time.monotonic() + WAIT_SAFE_S
-            while not self._stop.is_set() and time.monotonic() < deadline:
-                t = self._safe_since(o)
-                if t is not None:
-                    o.safe_s = t
+            while time.monotonic() < deadline:
+                if self._stop.is_set():  # the run has ended: how it left the vehicle is the last word
+                    if o.safe_s is None:
+                        o.safe_s = self._safe_since(o)
                     break
-                time.sleep(POLL_S)
+                self._count_bad_flown(o)
+                t = self._safe_since(o)
+                if t is not None and o.safe_s is None:
+                    o.safe_s = t
+                if o.safe_s is not None and not o.fault.name.startswith("planner-"):
+                    break
+                time.sleep(POLL_S)  # planner faults: watched to the end for a bad plan reaching the stream
             self._details(o)
+
+    def _count_bad_flown(self, o: FaultOutcome) -> None:
+        """Planner faults: any setpoint sent from a corrupted plan (there must be none)."""
+        if not o.fault.name.startswith("planner-"):
+            return
+        stream = self.app.streamer
+        last = stream.last if stream is not None else None
+        if last is not None and last.planner in ("nan", "into-obstacle"):
+            o.detail["bad_flown"] = o.detail.get("bad_flown", 0) + 1
 
     def _inject(self, o: FaultOutcome) -> None:
         name, px4 = o.fault.name, self.px4
@@ -146,6 +165,7 @@ class Injector:
     def _details(self, o: FaultOutcome) -> None:
         app = self.app
         if o.fault.name.startswith("planner-") and self.faulty is not None:
+            o.detail.setdefault("bad_flown", 0)
             o.detail.update(bad_outputs=self.faulty.bad_outputs, gate_refusals=app.report.gated_steps,
                             planner_errors=app.report.planner_errors)
         if o.fault.name == "loop-hang":
@@ -157,8 +177,12 @@ class Injector:
 
     def _start_rc(self) -> None:
         """A ground station sending RC_CHANNELS_OVERRIDE on the vehicle's GCS link, as a transmitter would."""
+        import os
+
+        os.environ["MAVLINK20"] = "1"  # 18 channels: RC_CHANNELS_OVERRIDE's extension fields are MAVLink 2's
         from pymavlink import mavutil
 
+        mavutil.set_dialect("common")
         gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.px4.gcs_port}", source_system=255,
                                          source_component=190)
         self._rc_on.set()
@@ -169,11 +193,10 @@ class Injector:
                 gcs.recv_match(blocking=False)  # learn the vehicle's address from what it sends
                 chans = [65535] * 18
                 chans[channel - 1] = RC_CHANNEL_US
-                if getattr(gcs, "last_address", None):  # once the vehicle has been heard
-                    try:
-                        gcs.mav.rc_channels_override_send(1, 1, *chans)
-                    except OSError:
-                        pass
+                try:  # goes to the vehicle once it has been heard (pymavlink's udpin answers its clients)
+                    gcs.mav.rc_channels_override_send(1, 1, *chans)
+                except OSError:
+                    pass
                 time.sleep(0.05)
 
         thread = threading.Thread(target=send, name="rc-transmitter", daemon=True)
