@@ -42,28 +42,20 @@ import math
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from enum import Enum
 from typing import Any
 
 import numpy as np
 
 from control.geo import GeoPoint, to_ned
-from control.link import OFFBOARD, CommandRefused, FixType, LinkError, VehicleLink
+from control.link import CommandRefused, FixType, LinkError, VehicleLink
 from control.params import (
-    CommandRequest,
-    CommandVerdict,
-    OperatorCommand,
-    OperatorCommands,
-    ParamChange,
-    ParamService,
     ParamTable,
-    RTGSource,
-    choose_rtg,
-    companion_params,
 )
-from control.rc_knob import KnobReading, RCKnob, follow_rc_channels
+from control.rc_knob import KnobReading, RCKnob
 from control.streamer import SetpointStreamer
+from flightstack.app_gcs import GroundStationMixin
+from flightstack.app_safety import SafetyMixin
+from flightstack.app_state import FLYING, AppReport, Mode, Transition  # noqa: F401 (their home for callers)
 from flightstack.onboard_config import OnboardConfig, repo_path
 from flightstack.stages import FrameSource, Latest, MapStage, level_pose
 from perception.pointcloud import DepthToCloud
@@ -73,77 +65,15 @@ from planner.registry import load_planners_config, make_planner
 from planner.trajectory import Trajectory
 from safety.decision import decide
 from safety.gate import Gate
-from safety.geofence import FencedGate, Geofence, GeofenceConfig
-from safety.model_check import check_model, model_hashes
+from safety.geofence import FencedGate, Geofence
+from safety.model_check import model_hashes
 from safety.notify import Notifier
-from safety.watchdog import LoopGuard, Verdict, Watchdog, worst
+from safety.watchdog import LoopGuard, Watchdog
 
 log = logging.getLogger("flightstack")
 
 
-class Mode(str, Enum):
-    BOOT = "BOOT"
-    CONNECTED = "CONNECTED"
-    READY = "READY"
-    ARMING = "ARMING"
-    TAKEOFF = "TAKEOFF"
-    PLANNING = "PLANNING"
-    HOLD = "HOLD"
-    LANDING = "LANDING"
-    DONE = "DONE"
-    FAILSAFE = "FAILSAFE"
-
-
-FLYING = (Mode.TAKEOFF, Mode.PLANNING, Mode.HOLD, Mode.LANDING)
-
-
-@dataclass(frozen=True)
-class Transition:
-    t_s: float
-    """Seconds since the application started."""
-    src: str
-    dst: str
-    cause: str
-
-    def to_json(self) -> dict[str, Any]:
-        return {"t_s": round(self.t_s, 3), "from": self.src, "to": self.dst, "cause": self.cause}
-
-
-@dataclass
-class AppReport:
-    """What one run of the application did (``flightstack sim`` writes it into summary.json)."""
-
-    outcome: str = "stopped"
-    """'goal' (reached and, if asked, landed), 'aborted', 'time_limit', 'failsafe', 'refused', 'stopped', 'error'."""
-    transitions: list[Transition] = field(default_factory=list)
-    plan_ms: list[float] = field(default_factory=list)
-    gated_steps: int = 0
-    fallback_steps: int = 0
-    stream: dict[str, float] = field(default_factory=dict)
-    rtg: list[tuple[float, float, str]] = field(default_factory=list)
-    """(t_s, rtg, why) each time the planner's RTG changed."""
-    error: str | None = None
-    planning_s: tuple[float, float] | None = None
-    """(start, end) of the planning phase, seconds since the application started."""
-    watchdog: dict[str, int] = field(default_factory=dict)
-    """Watchdog interventions per input (depth, telemetry, plan, setpoint) while flying offboard."""
-    loop_guard_trips: int = 0
-    """Times the loop guard found the event loop hung in offboard and stopped offboard from its thread."""
-    fence_refusals: int = 0
-    """Plan steps whose plan the gate passed and the geofence refused (also in ``gated_steps``)."""
-    fence_breaches: int = 0
-    prearm_refusals: int = 0
-    planner_errors: int = 0
-    """Plan steps whose planner raised (the fallback flew)."""
-    camera_errors: int = 0
-    """Frame reads that raised (a camera gone)."""
-    fallback_at_s: list[float] = field(default_factory=list)
-    """When each plan step that left the fallback flying was decided (seconds since the start)."""
-    gps_losses: int = 0
-    """Starts refused before arming (the model, or a goal outside the geofence)."""
-
-
-class FlightApp:
+class FlightApp(SafetyMixin, GroundStationMixin):
     """The onboard application. ``await FlightApp(cfg, frames).run()``; everything it starts, it stops."""
 
     def __init__(self, cfg: OnboardConfig, frames: FrameSource | None = None,
@@ -525,136 +455,6 @@ class FlightApp:
             task.add_done_callback(lambda t: self._tasks.remove(t) if t in self._tasks else None)
         return task
 
-    # ---- safety: pre-arm, watchdog, geofence, loop guard --------------------------------------------------------
-
-    def set_geofence(self, cfg: GeofenceConfig, home_ned_m: np.ndarray | None = None) -> None:
-        """Fence the flight with ``cfg`` about ``home_ned_m`` (PX4's local NED of home; None: the current home)."""
-        home = self.fence.home_ned_m if home_ned_m is None else home_ned_m
-        self.fence = Geofence(cfg, home)
-        self.checked.fence = self.fence
-
-    def _prearm_refusal(self) -> str | None:
-        """Why the vehicle must not arm for this start (short: a status text), or None."""
-        cfg = self.cfg
-        if cfg.planner.planner == "dt":
-            why = check_model(repo_path(cfg.planner.model), cfg.observation, cfg.planner.rate_hz,
-                              self._model_hashes)
-            if why is not None:
-                return why
-        if self.goal_ned is not None and not self.fence.contains(self.goal_ned, self.fence.cfg.margin_m)[0]:
-            return f"goal outside geofence ({self.fence.cfg.describe()})"
-        return None
-
-    @property
-    def _offboard(self) -> bool:
-        """Flying offboard on our stream (the watchdog and the fence act only then)."""
-        return (self.mode in (Mode.PLANNING, Mode.HOLD) and self.streamer is not None and self.streamer.running
-                and self.link.snapshot().flight_mode == "OFFBOARD")
-
-    async def _watchdog_loop(self) -> None:
-        """At ``watchdog.rate_hz``: beat the loop guard, check every watched input and the fence, ping systemd."""
-        period = 1.0 / self.cfg.watchdog.rate_hz
-        while True:
-            self.guard.beat()
-            now = self.clock()
-            s = self.link.snapshot()
-            self.watchdog.beat("telemetry", s.pos_stamp_s)
-            if self.streamer is not None and self.streamer.last is not None:
-                self.watchdog.beat("setpoint", self.streamer.last.stamp_s)
-            verdicts = self.watchdog.check(now)
-            if self._offboard and self._end is None:
-                self._on_verdicts([v for v in verdicts if v.name in self._acting_on])
-                self._check_fence(s)
-                if s.fix is FixType.NONE and math.isfinite(s.gps_stamp_s):  # no position source: land now
-                    self.report.gps_losses += 1
-                    self._request_end("land", "GPS fix lost")
-            if self.watchdog.fresh(now):  # systemd restarts a service whose inputs stay stale (WatchdogSec)
-                self.notifier.watchdog(time.monotonic())
-            await asyncio.sleep(period)
-
-    def _on_verdicts(self, verdicts: list[Verdict]) -> None:
-        for v in verdicts:
-            if v.new:
-                self.report.watchdog[v.name] = self.report.watchdog.get(v.name, 0) + 1
-                log.warning("%s: %s", v.cause, v.action)
-        w = worst(verdicts)
-        if w is None:
-            if self._held and self._planning:
-                names, self._held = ", ".join(sorted(self._held)), set()
-                self._to(Mode.PLANNING, f"watchdog: {names} fresh again")
-            return
-        if w.action == "hold":
-            stale = {v.name for v in verdicts}
-            if self._planning and not self._held:
-                self.streamer.hold_at_reference()
-                self._to(Mode.HOLD, w.cause)
-                self._spawn(self._say("warning", w.cause), "watchdog-text", keep=False)
-            if self._planning:
-                self._held = stale
-            return
-        self._request_end("land" if w.action == "land" else "hold", w.cause)
-
-    def _check_fence(self, s: Any) -> None:
-        if not math.isfinite(s.pos_stamp_s):
-            return
-        out = float(self.fence.outside_m(s.pos_ned_m)[0])
-        if out > 0.0:
-            self.report.fence_breaches += 1
-            self._request_end(self.fence.cfg.action, f"geofence breach: {out:.1f} m outside")
-
-    def _request_end(self, action: str, cause: str) -> None:
-        """End the flight (the mission does it at its next tick): brake in offboard now, then leave offboard and
-        hand the vehicle to PX4's ``action`` (hold, land, rtl)."""
-        if self._end is not None:
-            return
-        log.error("%s: ending the flight (PX4 %s)", cause, action)
-        self._end = (action, cause)
-        if self.streamer is not None:
-            self.streamer.hold_at_reference()
-
-    async def _end_flight(self) -> str:
-        """The flight a safety check ended: FAILSAFE, PX4's Hold (leaving offboard), then its Land or Return."""
-        action, cause = self._end
-        verb = {"hold": "holds", "land": "lands", "rtl": "returns"}[action]
-        self._to(Mode.FAILSAFE, f"{cause}; PX4 {verb}")
-        await self._leave_offboard()
-        try:
-            if action == "land":
-                await self.link.land()
-            elif action == "rtl":
-                await self.link.action.return_to_launch()
-        except Exception as exc:  # PX4 refusing leaves it in Hold, which is safe; say so
-            log.error("PX4 refused %s after %s: %s; it holds", action, cause, exc)
-            await self._say("error", f"{action} refused: PX4 holds")
-        return "failsafe"
-
-    async def _send_setpoint(self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray,
-                             yaw_deg: float) -> None:
-        if self._stream_cut:
-            raise LinkError("the loop guard stopped offboard: no more setpoints this flight")
-        await self.link.send_setpoint(pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_deg)
-
-    def _guard_make_safe(self, cause: str) -> None:
-        """The loop guard's action, on its own thread while the event loop hangs. MAVSDK's blocking offboard
-        ``stop()`` (the C library under ``OffboardAsync``, which releases the GIL) first ends MAVSDK's re-sending
-        of the last setpoint, then switches PX4 to Hold (DO_SET_MODE) and waits for the ack: it works on any
-        transport MAVSDK holds (serial on the Jetson), where a second MAVLink socket would not. Should the ack
-        not come, the stream is still gone and PX4's offboard-loss failsafe (COM_OF_LOSS_T) takes over."""
-        self._stream_cut = True
-        self.report.loop_guard_trips += 1
-        # the blocking plugins under MAVSDK's asyncio wrappers (control/link.py has no public handle on them)
-        offboard = getattr(self.link.offboard, "_plugin", None)
-        telemetry = getattr(self.link.telemetry, "_plugin", None)
-        if offboard is None:
-            raise LinkError("loop guard: no MAVSDK offboard plugin to stop")
-        mode = getattr(telemetry.flight_mode(), "name", "UNKNOWN") if telemetry is not None else "UNKNOWN"
-        if mode not in (OFFBOARD, "UNKNOWN"):  # the pilot or PX4 took over: their mode stands
-            log.critical("loop guard: %s; PX4 already in %s, stream cut", cause, mode)
-            return
-        self.notifier.status(f"loop guard: {cause}; PX4 Hold")
-        offboard.stop()
-        log.critical("loop guard: MAVSDK offboard stopped, PX4 to Hold")
-
     # ---- stages -----------------------------------------------------------------------------------------------
 
     async def _pose_feed(self) -> None:
@@ -739,87 +539,6 @@ class FlightApp:
             return
         if d.flown is not streamer.source.plan:
             streamer.set_plan(d.flown, d.withheld if d.reason == "unseen" else None)
-
-    def _apply_rtg(self, now: float) -> None:
-        set_rtg = getattr(self._planner, "set_rtg", None)
-        if set_rtg is None or self.params is None:
-            return
-        choice = choose_rtg(self.params, self._card_knob(), self.knob.read(now))
-        if not self.report.rtg or abs(self.report.rtg[-1][1] - round(float(choice.rtg), 4)) > 1e-6:
-            rtg = set_rtg(choice.rtg)
-            self.report.rtg.append((round(self.now_s(), 3), round(float(rtg), 4), choice.reason))
-
-    def _card_knob(self) -> Any:
-        return self._planner.knob  # the DT's card knob (only a DT has set_rtg)
-
-    # ---- ground station and RC --------------------------------------------------------------------------------
-
-    async def _ground_station(self) -> None:
-        from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkDirectServerAsync
-        from mavsdk.asyncio.plugins.param_server import ParamServerAsync
-
-        cfg = self.cfg
-        knob = getattr(self._planner, "knob", None)
-        if knob is not None:
-            lo, hi = sorted((knob.safe, knob.efficient))
-            rtg_knob = knob
-        else:  # an expert reads no RTG; the parameters still exist so that QGC shows the same set
-            from planner.dt.card import RTGKnob
-
-            rtg_knob, lo, hi = RTGKnob(0.0, 0.0, 0.0), 0.0, 0.0
-        specs = companion_params(rtg_knob, (lo, hi), cfg.planner.speed_max_m_s, 2.0)
-        self.params = ParamTable(specs)
-        if cfg.planner.rtg is not None and knob is not None:
-            self.params.set("FS_RTG", min(max(cfg.planner.rtg, lo), hi))
-        self.params.set("FS_RTG_SRC", int(RTGSource.RC if cfg.planner.rtg_source == "rc" else RTGSource.PARAM))
-        self.params.set("FS_RTG_CHAN", cfg.rc.channel)
-        comp = await self.link.server_component()
-        direct = MavlinkDirectServerAsync(comp)
-        params = ParamService(self.params, ParamServerAsync(comp), self._say, self._on_param, direct)
-        commands = OperatorCommands(direct, self._on_command, self._say, self.clock)
-        await params.start()
-        await commands.start()
-        self._services += [params, commands]
-        self._spawn(follow_rc_channels(self.link.mavlink_direct, self.knob, self.clock,
-                                       lambda r: self.rc_reading.put(r, r.stamp_s)), "rc-knob")
-
-    def _on_param(self, change: ParamChange) -> None:
-        if change.name == "FS_RTG_CHAN":
-            self.knob.set_channel(int(change.value))
-        elif change.name == "FS_SPEED_MAX":
-            self.gate.cfg = dataclasses.replace(self.gate.cfg, max_speed_m_s=min(self.cfg.gate.max_speed_m_s,
-                                                                                 float(change.value)))
-        if change.name in ("FS_RTG", "FS_RTG_SRC") and self.streamer is not None:
-            self._apply_rtg(self.clock())  # at once, not only at the next plan step
-
-    async def _on_command(self, req: CommandRequest) -> CommandVerdict:
-        if req.sender_system not in self.cfg.link.gcs_system_ids:  # forwarding puts every peer's traffic here
-            return CommandVerdict(False, f"{req.command.value} from system {req.sender_system} ignored")
-        if req.command is OperatorCommand.START:
-            if self.mode is not Mode.READY and not (self.mode is Mode.DONE and not self.cfg.mission.exit_when_done):
-                return CommandVerdict(False, f"start refused: {self.mode.value}")
-            lat, lon = req.params[4], req.params[5]
-            if not ((lat == 0 and lon == 0) or (math.isnan(lat) and math.isnan(lon))):  # 0/0 or NaN/NaN: none
-                if not (abs(lat) <= 90 and abs(lon) <= 180):  # NaN fails too
-                    return CommandVerdict(False, f"start refused: bad goal lat/lon {lat:g}, {lon:g}"[:50])
-                self.goal_ned = self._goal_from(lat, lon, self.link.snapshot().home)
-            if self.goal_ned is None:
-                return CommandVerdict(False, "start refused: no goal (param5/6 lat/lon)")
-            self._start_asked.set()
-            return CommandVerdict(True)
-        if req.command is OperatorCommand.ABORT_HOLD:
-            if self.mode is not Mode.PLANNING and not self._held:
-                return CommandVerdict(False, f"abort: nothing to abort in {self.mode.value}")
-            self._abort = True
-            self.streamer.hold_at_reference()
-            return CommandVerdict(True)
-        if req.command is OperatorCommand.LAND:
-            if self.mode not in (Mode.PLANNING, Mode.HOLD):
-                return CommandVerdict(False, f"land refused: {self.mode.value}")
-            self._land = True
-            return CommandVerdict(True)
-        return CommandVerdict(False, "unknown command")
-
 
 def run_app(cfg: OnboardConfig, frames: FrameSource | None = None) -> AppReport:
     """``flightstack run``: the application in the foreground with SIGINT/SIGTERM handled."""
