@@ -15,7 +15,6 @@ plus gravity — needs an IMU stream the simulated PX4 does not send and carries
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 import time
@@ -40,6 +39,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from control.geo import GeoPoint
 from control.streamer import SetpointStreamer
+from core.aio import cancel_all
 
 log = logging.getLogger(__name__)
 
@@ -198,11 +198,7 @@ class VehicleLink:
         it in hold first if it flies offboard."""
         self._closed = True
         tasks, self._tasks = self._tasks, []
-        for t in tasks:
-            t.cancel()
-        for t in tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
+        await cancel_all(tasks)
         mavsdk, self._mavsdk, self._system = self._mavsdk, None, None
         if mavsdk is not None:
             mavsdk.destroy()

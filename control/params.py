@@ -14,7 +14,6 @@ are answered with a COMMAND_ACK. ``config/qgc_custom_actions.json`` puts them on
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import logging
 import math
@@ -28,6 +27,7 @@ from typing import Any
 from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
 
 from control.rc_knob import KnobReading, KnobStatus, knob_to_rtg
+from core.aio import cancel_all
 from planner.dt.card import RTGKnob
 
 log = logging.getLogger(__name__)
@@ -191,11 +191,7 @@ class ParamService:
 
     async def close(self) -> None:
         tasks, self._tasks = self._tasks, []
-        for t in tasks:
-            t.cancel()
-        for t in tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
+        await cancel_all(tasks)
 
     async def _provide(self, name: str, value: float) -> None:
         if self.table.specs[name].integer:
@@ -299,11 +295,7 @@ class OperatorCommands:
 
     async def close(self) -> None:
         tasks, self._tasks = self._tasks, []
-        for t in tasks:
-            t.cancel()
-        for t in tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
+        await cancel_all(tasks)
 
     async def _follow(self, cmd_id: int) -> None:
         async for msg in self._server.subscribe_command(cmd_id):

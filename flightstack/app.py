@@ -53,6 +53,7 @@ from control.params import (
 )
 from control.rc_knob import KnobReading, RCKnob
 from control.streamer import SetpointStreamer
+from core.aio import cancel_all
 from flightstack.app_gcs import GroundStationMixin
 from flightstack.app_safety import SafetyMixin
 from flightstack.app_state import FLYING, AppReport, Mode, Transition  # noqa: F401 (their home for callers)
@@ -431,11 +432,7 @@ class FlightApp(SafetyMixin, GroundStationMixin):
 
     async def _close(self) -> None:
         tasks, self._tasks = self._tasks, []
-        for t in tasks:
-            t.cancel()
-        for t in tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
+        await cancel_all(tasks, swallow_errors=True)
         for svc in self._services:
             with contextlib.suppress(Exception):
                 await svc.close()

@@ -11,10 +11,7 @@ from control.rc_knob import RCKnobConfig
 from control.setpoints import SetpointConfig
 from control.streamer import StreamerConfig
 from core.config import CONFIG_DIR, ConfigError, from_dict, load, load_yaml
-from perception.frames import CameraMount
-from perception.pointcloud import PointCloudConfig
-from perception.realsense import RealSenseConfig
-from perception.voxelmap import VoxelMapConfig
+from perception.config import OnboardPerception
 from planner.observation import ObservationConfig
 from planner.registry import PLANNER_NAMES
 from safety.fallback import FallbackConfig
@@ -126,16 +123,6 @@ def load_onboard_config(path: Path | str | None = None) -> OnboardConfig:
         return load(OnboardConfig, path or ONBOARD_YAML)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such file") from None
-
-
-@dataclass(frozen=True)
-class OnboardPerception:
-    """The onboard sections of ``config/perception.yaml`` (its simulated-camera sections are the sim's)."""
-
-    realsense: RealSenseConfig = field(default_factory=RealSenseConfig)
-    mount: CameraMount = field(default_factory=CameraMount)
-    pointcloud: PointCloudConfig = field(default_factory=PointCloudConfig)
-    voxel_map: VoxelMapConfig = field(default_factory=VoxelMapConfig)
 
 
 def load_onboard_perception(path: Path | str) -> OnboardPerception:

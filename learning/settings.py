@@ -10,10 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from core.config import CONFIG_DIR, load
-from perception.frames import CameraMount
-from perception.pointcloud import PointCloudConfig
-from perception.rs_device import RealSenseConfig
-from perception.voxelmap import VoxelMapConfig
+from perception.config import OnboardPerception
 from planner.observation import ObservationConfig
 from sim.camera import SimCameraConfig
 from sim.camera_sensing import CameraSensingConfig
@@ -43,13 +40,10 @@ class CameraSensingOptions:
 
 
 @dataclass(frozen=True)
-class PerceptionConfig:
-    """``config/perception.yaml``: the onboard perception chain and the simulated camera that can feed it."""
+class PerceptionConfig(OnboardPerception):
+    """``config/perception.yaml``: the onboard perception chain (its sections: ``OnboardPerception``) and the
+    simulated camera that can feed it."""
 
-    realsense: RealSenseConfig = field(default_factory=RealSenseConfig)
-    mount: CameraMount = field(default_factory=CameraMount)
-    pointcloud: PointCloudConfig = field(default_factory=PointCloudConfig)
-    voxel_map: VoxelMapConfig = field(default_factory=VoxelMapConfig)
     sim_camera: SimCameraConfig = field(default_factory=SimCameraConfig)
     camera_sensing: CameraSensingOptions = field(default_factory=CameraSensingOptions)
 
