@@ -6,7 +6,7 @@ SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 export ORT_DISABLE_TELEMETRY := 1
 export RERUN_ANALYTICS := 0
 
-.PHONY: setup sim test lint bench jetson-check clean
+.PHONY: setup sim test lint bench fixtures jetson-check clean
 
 setup: $(STAMP)
 
@@ -34,6 +34,10 @@ test: setup lint
 
 bench: setup
 	$(VENV)/bin/flightstack bench planner
+
+# Re-record the flight recordings the replay tests check (tests/data/README.md).
+fixtures: setup
+	$(PY) scripts/record_fixtures.py
 
 # Does the onboard install resolve on the Jetson (JetPack 6: CPython 3.10, aarch64, glibc 2.35), binaries
 # only? Asks PyPI; not part of `make test`. pip judges environment markers by the machine it runs on, not by

@@ -59,3 +59,10 @@ geofence:                     # about home; plans must stay margin_m inside, the
   ceiling_m: 30.0
   margin_m: 0.2
   action: hold                # after a breach: hold, then leave offboard for PX4 hold, land or rtl
+
+recorder:                     # the flight recorder (flightstack run records every flight; --no-record: none)
+  folder: recordings          # relative: to the working directory (systemd: /var/lib/flightstack/recordings)
+  max_file_mb: 2048           # a recording stops (with a status text) at this size
+  max_folder_mb: 16384        # before a flight, the oldest recordings go until the next one fits
+  flush_s: 0.5                # a chunk is closed at least this often: a crash loses no more
+  depth: sampled              # sampled: the pixels the point cloud reads (replays exactly); full; off

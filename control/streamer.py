@@ -138,9 +138,12 @@ class SetpointStreamer:
 
     def __init__(self, send: Sender, plan: Trajectory, config: StreamerConfig | None = None,
                  clock: Callable[[], float] = time.monotonic, yaw_rad: float = 0.0,
-                 setpoints: SetpointConfig | None = None) -> None:
+                 setpoints: SetpointConfig | None = None,
+                 on_sent: Callable[[Setpoint], None] | None = None) -> None:
         self.config = config or StreamerConfig()
         self.source = SetpointSource(plan, self.config, yaw_rad, setpoints)
+        self.on_sent = on_sent
+        """Called with every setpoint sent (the flight recorder); it must not block."""
         self._send, self._clock = send, clock
         self._task: asyncio.Task | None = None
         self._sent_at: deque[float] = deque(maxlen=self.config.stats_window)
@@ -220,6 +223,8 @@ class SetpointStreamer:
                 self._sends += 1
                 self.last = sp
                 self._sent.set()
+                if self.on_sent is not None:
+                    self.on_sent(sp)
                 if self._first_sent is None:
                     self._first_sent = loop.time()
             except Exception as exc:  # a failed send is counted and reported; the stream goes on

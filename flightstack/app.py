@@ -55,16 +55,17 @@ from control.rc_knob import KnobReading, RCKnob
 from control.streamer import SetpointStreamer
 from core.aio import cancel_all
 from flightstack.app_gcs import GroundStationMixin
+from flightstack.app_record import RecordingMixin
 from flightstack.app_safety import SafetyMixin
+from flightstack.app_stages import StagesMixin
 from flightstack.app_state import FLYING, AppReport, Mode, Transition  # noqa: F401 (their home for callers)
+from flightstack.flight_log import FlightLog
 from flightstack.onboard_config import OnboardConfig, repo_path
-from flightstack.stages import FrameSource, Latest, MapStage, level_pose
+from flightstack.stages import FrameSource, Latest, MapStage
 from perception.pointcloud import DepthToCloud
-from planner.observation import build_observation
-from planner.protocol import Planner, PlanResult
+from planner.protocol import Planner
 from planner.registry import load_planners_config, make_planner
 from planner.trajectory import Trajectory
-from safety.decision import decide
 from safety.gate import Gate
 from safety.geofence import FencedGate, Geofence
 from safety.model_check import model_hashes
@@ -74,13 +75,14 @@ from safety.watchdog import LoopGuard, Watchdog
 log = logging.getLogger("flightstack")
 
 
-class FlightApp(SafetyMixin, GroundStationMixin):
+class FlightApp(SafetyMixin, GroundStationMixin, RecordingMixin, StagesMixin):
     """The onboard application. ``await FlightApp(cfg, frames).run()``; everything it starts, it stops."""
 
     def __init__(self, cfg: OnboardConfig, frames: FrameSource | None = None,
                  clock: Callable[[], float] = time.monotonic, planner: Planner | None = None,
                  on_transition: Callable[[Transition], None] | None = None,
-                 wrap_planner: Callable[[Planner], Planner] | None = None) -> None:
+                 wrap_planner: Callable[[Planner], Planner] | None = None,
+                 recorders: tuple[Any, ...] = ()) -> None:
         self.cfg, self.frames, self.clock = cfg, frames, clock
         self.t0 = clock()
         self.mode = Mode.BOOT
@@ -125,6 +127,15 @@ class FlightApp(SafetyMixin, GroundStationMixin):
         """The loop guard stopped offboard: no setpoint goes out again in this flight (it would restart
         MAVSDK's re-sending)."""
         self._model_hashes: dict[str, str] | None = None
+        self.record_cfg = cfg.recorder
+        self._perception: Any = None
+        self.flog = FlightLog(*recorders)
+        """The flight recorder and the rerun view, where asked for (``--record``, ``--rerun``)."""
+        for r in recorders:
+            if getattr(r, "on_error", False) is None:
+                r.on_error = self._recorder_failed
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._steps = 0
 
     # ---- the state machine ------------------------------------------------------------------------------------
 
@@ -138,6 +149,7 @@ class FlightApp(SafetyMixin, GroundStationMixin):
         self.report.transitions.append(tr)
         log.info("%s -> %s: %s", tr.src, tr.dst, cause)
         self.mode = mode
+        self.flog.mode(self.clock(), tr.t_s, tr.src, tr.dst, cause)
         self.notifier.status(f"{mode.value}: {cause}")
         if self.on_transition is not None:
             self.on_transition(tr)
@@ -165,7 +177,7 @@ class FlightApp(SafetyMixin, GroundStationMixin):
     # ---- the run ----------------------------------------------------------------------------------------------
 
     async def run(self, install_signals: bool = False) -> AppReport:
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         self._stop, self._start_asked = asyncio.Event(), asyncio.Event()
         if self._stop_cause is not None:
             self._stop.set()
@@ -194,6 +206,8 @@ class FlightApp(SafetyMixin, GroundStationMixin):
         finally:
             self.notifier.send("STOPPING=1")
             await self._close()
+            self.report.recordings = [dataclasses.asdict(r) if dataclasses.is_dataclass(r) else r
+                                      for r in self.flog.close() if r is not None]
             self.guard.close()
             self.notifier.close()
             if install_signals:
@@ -204,6 +218,7 @@ class FlightApp(SafetyMixin, GroundStationMixin):
     async def _mission(self) -> None:
         cfg = self.cfg
         await self._boot()
+        self._record_config()
         self._to(Mode.CONNECTED, f"vehicle on {cfg.link.url}")
         await self._ground_station()
         self.notifier.ready(f"CONNECTED: vehicle on {cfg.link.url}")
@@ -240,6 +255,9 @@ class FlightApp(SafetyMixin, GroundStationMixin):
             vmap = dataclasses.replace(perc.voxel_map, shape=tuple(obs.shape), res_m=obs.res_m)
             self.map = MapStage(DepthToCloud(perc.pointcloud, perc.mount), vmap, tuple(obs.shape), obs.res_m,
                                 cfg.camera.swept_radius_m)
+            self._perception = perc
+            if self.flog.active:
+                self.map.on_fused = self._on_fused
         await self.link.connect(cfg.link.url, cfg.link.connect_timeout_s)
 
     async def _wait_ready(self) -> None:
@@ -317,7 +335,9 @@ class FlightApp(SafetyMixin, GroundStationMixin):
         hold = Trajectory.hold(now, s.pos_ned_m)
         self.streamer = SetpointStreamer(self._send_setpoint, hold, cfg.streamer, clock=self.clock,
                                          yaw_rad=s.yaw_rad if math.isfinite(s.yaw_rad) else 0.0,
-                                         setpoints=cfg.setpoints)
+                                         setpoints=cfg.setpoints,
+                                         on_sent=(lambda sp: self.flog.setpoint(self.clock(), sp))
+                                         if self.flog.active else None)
         self.guard.arm()  # from the first setpoint on, MAVSDK may re-send it by itself
         try:
             await link.start_offboard(self.streamer, warmup_s=1.0, timeout_s=5.0)
@@ -452,91 +472,7 @@ class FlightApp(SafetyMixin, GroundStationMixin):
             task.add_done_callback(lambda t: self._tasks.remove(t) if t in self._tasks else None)
         return task
 
-    # ---- stages -----------------------------------------------------------------------------------------------
 
-    async def _pose_feed(self) -> None:
-        """Telemetry poses into the map's pose history (frames are placed by their stamp)."""
-        last = math.nan
-        while True:
-            s = self.link.snapshot()
-            if s.pos_stamp_s != last and math.isfinite(s.yaw_rad) and self.map is not None:
-                last = s.pos_stamp_s
-                self.map.push_pose(level_pose(s.pos_stamp_s, s.pos_ned_m, s.yaw_rad))
-            await asyncio.sleep(0.01)
-
-    async def _map_loop(self) -> None:
-        """Frames into the map, on the map thread, at most ``camera.rate_hz``."""
-        loop = asyncio.get_running_loop()
-        period = 1.0 / self.cfg.camera.rate_hz
-        next_t = self.clock()
-        while True:
-            try:
-                frame = await loop.run_in_executor(self._map_exec, self.frames.read)
-            except Exception as exc:  # the camera gone: the depth goes stale and the watchdog acts; keep trying
-                self.report.camera_errors += 1
-                if self.report.camera_errors == 1 or self.report.camera_errors % 50 == 0:
-                    log.error("camera: %s: %s", type(exc).__name__, exc)
-                await asyncio.sleep(0.1)
-                continue
-            if frame is None or frame.stamp_s < next_t:
-                continue
-            next_t = frame.stamp_s + period * 0.9
-            await loop.run_in_executor(self._map_exec, self.map.integrate, frame)
-            self.watchdog.beat("depth", frame.stamp_s)  # the map is as fresh as the frame's capture
-
-    async def _plan_loop(self) -> None:
-        loop = asyncio.get_running_loop()
-        period = 1.0 / self.cfg.planner.rate_hz
-        t_next = loop.time()
-        while True:
-            await self._plan_step(loop)
-            t_next += period
-            late = loop.time() - t_next
-            if late > 0:  # a step that overran: start the next now, on the new beat
-                t_next = loop.time()
-            await asyncio.sleep(max(0.0, t_next - loop.time()))
-
-    async def _plan_step(self, loop: asyncio.AbstractEventLoop) -> None:
-        cfg, s, streamer = self.cfg, self.link.snapshot(), self.streamer
-        now = self.clock()
-        t0 = time.perf_counter()
-        ref_pos, ref_vel, ref_acc = streamer.reference(now)
-        stray = float(np.linalg.norm(ref_pos - s.pos_ned_m))
-        if stray > cfg.mission.stray_limit_m:  # re-anchor: plan from where the vehicle is
-            ref_pos, ref_vel, ref_acc = s.pos_ned_m, s.vel_ned_m_s, np.nan_to_num(s.acc_ned_m_s2)
-        self._apply_rtg(now)
-        if self.map is not None:
-            win = await loop.run_in_executor(self._map_exec, self.map.window, now, s.pos_ned_m)
-            o_map, origin, known, struck = win.o_map, win.origin_ned_m, win.o_known, win.o_struck
-        else:  # no camera: nothing is known to be in the way, nor known to be free
-            shape = tuple(cfg.observation.shape)
-            o_map = np.zeros(shape, np.uint8)
-            from planner.observation import window_origin
-
-            origin, known, struck = window_origin(s.pos_ned_m, shape, cfg.observation.res_m), None, None
-        obs = build_observation(now, o_map, origin, ref_pos, ref_vel, ref_acc, self.goal_ned, cfg.observation,
-                                s.yaw_rad, known, struck)
-        try:
-            result = await loop.run_in_executor(self._plan_exec, self._planner.plan, obs)
-        except Exception as exc:  # a planner that crashes leaves the fallback flying from this very step
-            self.report.planner_errors += 1
-            log.error("planner failed: %s: %s", type(exc).__name__, exc)
-            result = PlanResult(None, getattr(self._planner, "name", "planner"), reasons=("planner_error",))
-        d = decide(result, obs, self.checked, streamer.source.plan, cfg.fallback)
-        self.report.plan_ms.append((time.perf_counter() - t0) * 1e3)
-        self.watchdog.beat("plan", now)  # the step is done: what flies was decided (a refusal is the fallback's)
-        if d.new is None:
-            self.report.fallback_steps += 1
-            self.report.fallback_at_s.append(round(self.now_s(), 4))
-            self.report.gated_steps += int(d.gated)
-            if d.gated and d.reason == "geofence":
-                self.report.fence_refusals += 1
-                log.warning("plan refused: it leaves the geofence (%s)", self.fence.cfg.describe())
-        if self._held or self._end is not None:  # held by the watchdog: plans are made and judged, not flown
-            return
-        if d.flown is not streamer.source.plan:
-            streamer.set_plan(d.flown, d.withheld if d.reason == "unseen" else None)
-
-def run_app(cfg: OnboardConfig, frames: FrameSource | None = None) -> AppReport:
+def run_app(cfg: OnboardConfig, frames: FrameSource | None = None, recorders: tuple[Any, ...] = ()) -> AppReport:
     """``flightstack run``: the application in the foreground with SIGINT/SIGTERM handled."""
-    return asyncio.run(FlightApp(cfg, frames).run(install_signals=True))
+    return asyncio.run(FlightApp(cfg, frames, recorders=recorders).run(install_signals=True))

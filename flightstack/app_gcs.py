@@ -33,10 +33,12 @@ class GroundStationMixin:
         set_rtg = getattr(self._planner, "set_rtg", None)
         if set_rtg is None or self.params is None:
             return
-        choice = choose_rtg(self.params, self._card_knob(), self.knob.read(now))
+        reading = self.knob.read(now)
+        choice = choose_rtg(self.params, self._card_knob(), reading)
         if not self.report.rtg or abs(self.report.rtg[-1][1] - round(float(choice.rtg), 4)) > 1e-6:
             rtg = set_rtg(choice.rtg)
             self.report.rtg.append((round(self.now_s(), 3), round(float(rtg), 4), choice.reason))
+        self.flog.rc(now, reading.pulse_us, reading.status.value == "ok", self.report.rtg[-1][1], choice.reason)
 
     def _card_knob(self) -> Any:
         return self._planner.knob  # the DT's card knob (only a DT has set_rtg)
@@ -73,6 +75,8 @@ class GroundStationMixin:
                                        lambda r: self.rc_reading.put(r, r.stamp_s)), "rc-knob")
 
     def _on_param(self, change: ParamChange) -> None:
+        if change.accepted:
+            self.flog.param(self.clock(), change.name, change.value)
         if change.name == "FS_RTG_CHAN":
             self.knob.set_channel(int(change.value))
         elif change.name == "FS_SPEED_MAX":
@@ -82,6 +86,12 @@ class GroundStationMixin:
             self._apply_rtg(self.clock())  # at once, not only at the next plan step
 
     async def _on_command(self, req: CommandRequest) -> CommandVerdict:
+        verdict = await self._command_verdict(req)
+        self.flog.command(self.clock(), req.command.value, {"params": list(req.params), "system": req.sender_system},
+                          "accepted" if verdict.accepted else f"refused: {verdict.reason}")
+        return verdict
+
+    async def _command_verdict(self, req: CommandRequest) -> CommandVerdict:
         if req.sender_system not in self.cfg.link.gcs_system_ids:  # forwarding puts every peer's traffic here
             return CommandVerdict(False, f"{req.command.value} from system {req.sender_system} ignored")
         if req.command is OperatorCommand.START:

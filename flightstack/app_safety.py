@@ -4,6 +4,7 @@ flight a safety check asks for, and the loop guard's action (mixed into ``flight
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 import time
@@ -20,6 +21,9 @@ from safety.watchdog import Verdict, worst
 
 log = logging.getLogger("flightstack")
 
+DEADLINE_SLACK_S = 0.001
+"""A check scheduled for an input's staleness runs this long after the limit (the limit itself is still fresh)."""
+
 
 class SafetyMixin:
     """What :class:`flightstack.app.FlightApp` does to keep the vehicle safe (its state lives there)."""
@@ -29,6 +33,7 @@ class SafetyMixin:
         home = self.fence.home_ned_m if home_ned_m is None else home_ned_m
         self.fence = Geofence(cfg, home)
         self.checked.fence = self.fence
+        self.flog.geofence(self.clock(), self.fence.home_ned_m, dataclasses.asdict(cfg))
 
     def _prearm_refusal(self) -> str | None:
         """Why the vehicle must not arm for this start (short: a status text), or None."""
@@ -67,11 +72,14 @@ class SafetyMixin:
                     self._request_end("land", "GPS fix lost")
             if self.watchdog.fresh(now):  # systemd restarts a service whose inputs stay stale (WatchdogSec)
                 self.notifier.watchdog(time.monotonic())
-            await asyncio.sleep(period)
+            # the next check at the period or just after the soonest input would turn stale, whichever is first
+            wake = min(period, self.watchdog.next_stale_s() + DEADLINE_SLACK_S - self.clock())
+            await asyncio.sleep(max(wake, DEADLINE_SLACK_S))
 
     def _on_verdicts(self, verdicts: list[Verdict]) -> None:
         for v in verdicts:
             if v.new:
+                self.flog.watchdog(self.clock(), v)
                 self.report.watchdog[v.name] = self.report.watchdog.get(v.name, 0) + 1
                 log.warning("%s: %s", v.cause, v.action)
         w = worst(verdicts)

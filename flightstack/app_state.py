@@ -43,6 +43,9 @@ class AppReport:
     """'goal' (reached and, if asked, landed), 'aborted', 'time_limit', 'failsafe', 'refused', 'stopped', 'error'."""
     transitions: list[Transition] = field(default_factory=list)
     plan_ms: list[float] = field(default_factory=list)
+    recordings: list[dict] = field(default_factory=list)
+    """What each recorder wrote (path, messages, dropped, bytes, error)."""
+    recorder_errors: list[str] = field(default_factory=list)
     gated_steps: int = 0
     fallback_steps: int = 0
     stream: dict[str, float] = field(default_factory=dict)

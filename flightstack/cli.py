@@ -99,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                   f"with dt: {SWITCH_HELP}, e.g. 15:9.5:16.5 (one DT row; adds plots/rtg-switch-*.png)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
+    from flightstack import config_cmd, recording_cmds, sim_cmds, vehicle_cmd
+
     sm = sub.add_parser("sim", help="the main job: one simulated flight of the onboard stack over MAVLink (or "
                                     "--fast: the in-process loop), its summary.json and plot")
     sm.add_argument("--planner", default="dt", choices=PLANNER_NAMES, help="dt (the shipped model) or an expert")
@@ -117,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--onboard-config", default=None, metavar="YAML",
                     help="the application's config (default: config/onboard.yaml)")
     sm.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    recording_cmds.add_record_flags(sm, by_default=False)
     sm.add_argument("--fault", action="append", default=[], metavar="NAME@T",
                     help="inject a fault T s after the start (repeatable): camera-stall, camera-drop, "
                          "telemetry-stall, planner-crash, planner-nan, planner-bad, loop-hang, offboard-reject, "
@@ -132,14 +135,15 @@ def build_parser() -> argparse.ArgumentParser:
     rn = sub.add_parser("run", help="the onboard application: connect to PX4, serve QGroundControl, fly the mission")
     rn.add_argument("--config", default=None, metavar="YAML", help="default: config/onboard.yaml")
     rn.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    recording_cmds.add_record_flags(rn, by_default=True)
 
-    from flightstack import config_cmd, sim_cmds, vehicle_cmd
     from flightstack.learn_cmds import add_parsers
 
     add_parsers(sub)
     sim_cmds.add_parsers(sub)
     vehicle_cmd.add_parser(sub)
     config_cmd.add_parser(sub)
+    recording_cmds.add_parsers(sub)
 
     rs = sub.add_parser("results", help="held-out evaluation of the DT beside the experts -> runs/results/report.md")
     _add_dt_flags(rs, "A,B,...", "comma-separated RTG values, at least two (>= 5 for the trend; default: "
@@ -160,10 +164,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also rewrite the shipped-model block of this README from the figures, e.g. README.md")
 
     bn = sub.add_parser("bench", help="speed figures as JSON")
-    bn.add_argument("what", choices=["planner", "experts", "perception", "startup"],
+    bn.add_argument("what", choices=["planner", "experts", "perception", "startup", "replay"],
                     help="planner: the DT's whole plan step and its networks (onnxruntime vs torch); experts: each "
                          "expert's plan step; perception: the depth -> map chain; startup: the onboard application "
-                         "from a cold interpreter to ready (time, peak RSS)")
+                         "from a cold interpreter to ready (time, peak RSS); replay: a recorded flight replayed in "
+                         "compare mode against its real time")
     bn.add_argument("--steps", type=int, default=60, help="samples per figure")
     bn.add_argument("--model", default=None, help="bench planner: model directory (default models/dt-default)")
     return p
@@ -314,6 +319,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
                                _shown(dt.model_dir) if dt.model_dir else None)
     if args.vehicle is not None:
         raise UsageError("--vehicle: the in-process loop (--fast) flies no MAVLink vehicle; leave out --fast")
+    if args.record is not None or args.rerun is not None:
+        raise UsageError("--record/--rerun: the flight recorder records the onboard application; leave out --fast")
     from learning.evaluation import run_eval
     from learning.planners import load_planners_config
 
@@ -398,6 +405,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         except CardError as exc:
             raise UsageError(f"--model: {exc}") from None
         figures = bench_dt(model, args.steps)
+    elif args.what == "replay":
+        from flightstack.recording_cmds import bench_replay
+
+        figures = bench_replay()
     elif args.what == "startup":
         from flightstack.bench_startup import bench_startup
 
@@ -421,11 +432,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
+    from flightstack.recording_cmds import cmd_replay
     from flightstack.sim_cmds import cmd_reliability, cmd_run
 
     handlers = {"eval": cmd_eval, "sim": cmd_sim, "run": cmd_run, "bench": cmd_bench, "collect": cmd_collect,
                 "train": cmd_train, "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle,
-                "config": cmd_config, "reliability": cmd_reliability}
+                "config": cmd_config, "reliability": cmd_reliability,
+                "replay": cmd_replay}
     try:
         return handlers[args.cmd](args)
     except (UsageError, ConfigError) as exc:

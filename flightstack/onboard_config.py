@@ -14,6 +14,7 @@ from core.config import CONFIG_DIR, ConfigError, from_dict, load, load_yaml
 from perception.config import OnboardPerception
 from planner.observation import ObservationConfig
 from planner.registry import PLANNER_NAMES
+from recorder.writer import RecorderConfig
 from safety.fallback import FallbackConfig
 from safety.gate import GateConfig
 from safety.geofence import GeofenceConfig
@@ -107,6 +108,7 @@ class OnboardConfig:
     fallback: FallbackConfig = field(default_factory=FallbackConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
 
     def __post_init__(self) -> None:
         g, alt = self.geofence, self.mission.takeoff_alt_m

@@ -30,7 +30,9 @@ def short_sim_config(sim: Any) -> Any:
     return dataclasses.replace(sim, worlds=worlds)
 
 
-def _fly(planner: str, fault: Fault | None, seed: int, sim: Any, perc: Any) -> dict[str, Any]:
+def fly_faults(planner: str, faults: tuple[Fault, ...], seed: int, sim: Any, perc: Any,
+               recorders: tuple = ()) -> dict[str, Any]:
+    """One flight of the whole stack over MAVLink through grid world ``seed`` with ``faults``: its summary."""
     from flightstack.onboard_config import load_onboard_config
     from flightstack.sim_flight import fly_over_mavlink
     from sim.world import World
@@ -44,10 +46,19 @@ def _fly(planner: str, fault: Fault | None, seed: int, sim: Any, perc: Any) -> d
         mission=dataclasses.replace(cfg.mission, goal_tolerance_m=ep.goal_tolerance_m, time_limit_s=25.0,
                                     hold_s=1.0))
     world = World(make_world("grid", seed, sim.worlds))
-    faults = () if fault is None else (fault,)
     result = fly_over_mavlink(world, cfg, sim.dynamics, perc.sim_camera, perc.mount, ep.vehicle_radius_m,
-                              None, seed, progress=False, faults=faults)
+                              None, seed, progress=False, faults=faults, recorders=recorders)
     return result.summary
+
+
+def record_short_flight(path: Path, planner: str = "dt", seed: int = 1000, faults: tuple[Fault, ...] = ()
+                        ) -> dict[str, Any]:
+    """One short flight (see the module docstring) recorded to ``path``: its summary."""
+    from learning.settings import load_perception_config, load_sim_config
+    from recorder.writer import Recorder
+
+    sim, perc = short_sim_config(load_sim_config()), load_perception_config()
+    return fly_faults(planner, faults, seed, sim, perc, (Recorder(path).start(),))
 
 
 def write_reliability(out: Path, planner: str, bad_episodes: int, command: str) -> dict[str, Any]:
@@ -60,7 +71,7 @@ def write_reliability(out: Path, planner: str, bad_episodes: int, command: str) 
         at = OFFBOARD_REJECT_AT_S if name == "offboard-reject" else FAULT_AT_S
         seeds = range(1000, 1000 + bad_episodes) if name == "planner-bad" else (1000,)
         for seed in seeds:
-            summary = _fly(planner, Fault(name, at), seed, sim, perc)
+            summary = fly_faults(planner, (Fault(name, at),), seed, sim, perc)
             outcome = (summary.get("faults") or [{}])[0]
             rows.append({"seed": seed, **outcome, "collided": summary["collided"],
                          "outcome": summary["outcome"], "interventions": summary["interventions"],

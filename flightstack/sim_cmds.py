@@ -70,9 +70,9 @@ def cmd_sim_mavlink(args: argparse.Namespace, dt, sim, command: str, model: str 
     from sim.world import World
     from sim.worlds import make_world
 
-    if dt.rtg_switch:
-        raise UsageError("--rtg-switch: the MAVLink flight takes its RTG from FS_RTG or the RC knob; fly the switch "
-                         "with --fast")
+    if dt.rtg_switch and args.vehicle is not None:
+        raise UsageError("--rtg-switch: with --vehicle, switch FS_RTG from your ground station (the switch is sent "
+                         "on the simulated PX4's ground-station link)")
     if args.sensing == "oracle":
         raise UsageError("--sensing oracle: the onboard stack sees through its camera; add --fast for the oracle")
     out = Path(args.out)
@@ -97,14 +97,19 @@ def cmd_sim_mavlink(args: argparse.Namespace, dt, sim, command: str, model: str 
     if faults and args.vehicle is not None:
         raise UsageError("--fault: faults are injected into the simulated PX4; leave out --vehicle")
     out.mkdir(parents=True, exist_ok=True)
+    from flightstack.recording_cmds import open_recorders
+
+    recorders = open_recorders(args, cfg.recorder, by_default=False)
     result = fly_over_mavlink(world, cfg, sim.dynamics, perc.sim_camera, perc.mount, ep.vehicle_radius_m,
-                              args.vehicle, args.seed, progress=not args.quiet, faults=faults)
+                              args.vehicle, args.seed, progress=not args.quiet, faults=faults, recorders=recorders,
+                              rtg_switch=dt.rtg_switch)
     summary = dict(result.summary)
     files = {"summary": str(out / "summary.json"), "flight": str(out / "flight.json"),
              "plot": str(out / f"{args.suite}-{args.seed}.png")}
     summary.update(planner=args.planner, rtg=result.report.rtg[0][1] if result.report.rtg else None,
                    model=model, suite=args.suite, seed=args.seed, dynamics=args.dynamics or "the sim YAML's",
-                   command=command, files=files)
+                   command=command, files=files, recordings=result.report.recordings,
+                   recorder_errors=result.report.recorder_errors)
     (out / "flight.json").write_text(json.dumps({"world": world.spec.to_json(), "t": result.monitor.t,
                                                  "pos": result.monitor.pos, "collision": result.monitor.collision,
                                                  "plan_ms": result.report.plan_ms}) + "\n")
@@ -162,9 +167,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise UsageError(f"camera: {exc}") from None
     elif cfg.camera.source != "none":
         raise UsageError(f"camera.source: {cfg.camera.source!r} is neither realsense nor none")
-    report = run_app(cfg, frames)
-    print(json.dumps({"outcome": report.outcome, "error": report.error,
-                      "transitions": [t.to_json() for t in report.transitions]}, indent=2))
+    from flightstack.recording_cmds import open_recorders
+
+    report = run_app(cfg, frames, open_recorders(args, cfg.recorder, by_default=True))
+    print(json.dumps({"outcome": report.outcome, "error": report.error, "recordings": report.recordings,
+                      "transitions": [t.to_json() for t in report.transitions]}, indent=2, default=str))
     return 0 if report.outcome in ("goal", "stopped", "aborted", "time_limit") else 1
 
 

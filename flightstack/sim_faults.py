@@ -32,9 +32,9 @@ class FaultSpec:
 
 
 FAULTS: dict[str, FaultSpec] = {s.name: s for s in (
-    FaultSpec("camera-stall", "hold (depth stale)", 0.5 + 0.1),
-    FaultSpec("camera-drop", "hold (depth stale)", 0.5 + 0.1),
-    FaultSpec("telemetry-stall", "hold (telemetry stale)", 0.3 + 0.1),
+    FaultSpec("camera-stall", "hold (depth stale)", 0.5),
+    FaultSpec("camera-drop", "hold (depth stale)", 0.5),
+    FaultSpec("telemetry-stall", "hold (telemetry stale)", 0.3),
     FaultSpec("planner-crash", "the fallback flies from the step that crashed", 0.5),
     FaultSpec("planner-nan", "the gate refuses it; the fallback flies", 0.5),
     FaultSpec("planner-bad", "the gate refuses every plan into an obstacle", 0.5),
@@ -45,8 +45,9 @@ FAULTS: dict[str, FaultSpec] = {s.name: s for s in (
     FaultSpec("gps-degrade", "hold, then land (no 3D fix)", 1.0),
     FaultSpec("sigterm", "PX4 holds, the stream stopped", 1.0),
 )}
-"""Each fault, its safe state and its bound; the bounds are the watchdog's freshness limits plus one check period
-where a freshness limit decides (camera 0.5 s, telemetry 0.3 s). A planner fault's bad output never reaches the
+"""Each fault, its safe state and its bound; where a freshness limit decides, the bound is that limit (camera
+0.5 s, telemetry 0.3 s): the watchdog checks at the moment the newest data turns stale, which is no later than
+the limit after the fault. A planner fault's bad output never reaches the
 stream (``bad_flown`` counts setpoints from it: it must stay 0); its bound is that the fallback is decided within
 the plan step that made it (one plan period)."""
 

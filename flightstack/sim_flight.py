@@ -73,6 +73,8 @@ class SimFrames:
             self._next = time.monotonic()  # late (the renderer is slower than the rate): no burst to catch up
         elif self._closed.wait(wait):
             return None
+        if self.stalled or self.dropped:  # the fault came while waiting for the frame's time: no frame after it
+            return None
         pose = self.pose_now()
         if pose is None or self.offset is None:
             return None
@@ -103,9 +105,11 @@ class MavlinkFlightResult:
 def fly_over_mavlink(world: World, cfg: OnboardConfig, dyn_cfg: Any, cam: Any,
                      mount: CameraMount, vehicle_radius_m: float, vehicle_url: str | None = None,
                      seed: int = 0, progress: bool = True, planner: Any = None,
-                     faults: tuple = ()) -> MavlinkFlightResult:
+                     faults: tuple = (), recorders: tuple = (),
+                     rtg_switch: tuple[float, float] | None = None) -> MavlinkFlightResult:
     """Fly ``world`` with the application over MAVLink; the simulated PX4 (``vehicle_url`` None) is started and
-    stopped here. ``faults``: :class:`flightstack.sim_faults.Fault` to inject (the simulated PX4's need it)."""
+    stopped here. ``faults``: :class:`flightstack.sim_faults.Fault` to inject (the simulated PX4's need it).
+    ``rtg_switch`` (T, R): a ground station sets FS_RTG to R T s after planning starts."""
     px4 = None
     names = {f.name for f in faults}
     if vehicle_url is None:
@@ -124,14 +128,16 @@ def fly_over_mavlink(world: World, cfg: OnboardConfig, dyn_cfg: Any, cam: Any,
     if "rc-loss" in names:
         cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, rtg_source="rc"))
     try:
-        return asyncio.run(_fly(world, cfg, cam, mount, vehicle_radius_m, px4, seed, progress, planner, faults))
+        return asyncio.run(_fly(world, cfg, cam, mount, vehicle_radius_m, px4, seed, progress, planner, faults,
+                                recorders, rtg_switch))
     finally:
         if px4 is not None:
             px4.stop()
 
 
 async def _fly(world: World, cfg: OnboardConfig, cam: Any, mount: CameraMount, radius_m: float,
-               px4: Any, seed: int, progress: bool, planner: Any, faults: tuple = ()) -> MavlinkFlightResult:
+               px4: Any, seed: int, progress: bool, planner: Any, faults: tuple = (),
+               recorders: tuple = (), rtg_switch: tuple[float, float] | None = None) -> MavlinkFlightResult:
     from sim.camera import SimDepthCamera
 
     wall0 = time.perf_counter()
@@ -171,7 +177,8 @@ async def _fly(world: World, cfg: OnboardConfig, cam: Any, mount: CameraMount, r
             injector.faulty = faulty
             return faulty
 
-    app = FlightApp(cfg, frames, planner=planner, on_transition=on_transition, wrap_planner=wrap)
+    app = FlightApp(cfg, frames, planner=planner, on_transition=on_transition, wrap_planner=wrap,
+                    recorders=recorders)
     monitor = Monitor()
     injector = None
     if faults:
@@ -179,6 +186,14 @@ async def _fly(world: World, cfg: OnboardConfig, cam: Any, mount: CameraMount, r
 
         injector = Injector(app, px4, frames, faults, asyncio.get_running_loop())
         injector.start()
+    switch = None
+    if rtg_switch is not None and px4 is not None:
+        from flightstack.sim_gcs import ParamAt
+
+        def since_planning() -> float:
+            return app.now_s() - app.report.planning_s[0] if app.report.planning_s is not None else -math.inf
+
+        switch = ParamAt(px4.gcs_port, rtg_switch[0], "FS_RTG", rtg_switch[1], since_planning).start()
     run = asyncio.create_task(app.run(install_signals=True))
     watch = asyncio.create_task(_watch(app, px4, world, offset, radius_m, monitor, progress))
     try:
@@ -189,6 +204,8 @@ async def _fly(world: World, cfg: OnboardConfig, cam: Any, mount: CameraMount, r
             await watch
         if injector is not None:
             injector.stop()
+        if switch is not None:
+            switch.stop()
     summary = _summary(world, cfg, app, report, monitor, px4, time.perf_counter() - wall0)
     if injector is not None:
         summary["faults"] = [o.to_json() for o in injector.outcomes]

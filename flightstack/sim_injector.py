@@ -89,7 +89,8 @@ class Injector:
         elif name == "camera-drop":
             self.frames.dropped = True
         elif name == "telemetry-stall":
-            px4.hook("stall_telemetry", 5.0, True)
+            began = px4.hook("stall_telemetry", 5.0, True)  # in the vehicle's process: timed from when it began
+            o.injected_s = self.app.now_s() - (time.monotonic() - began)
         elif name.startswith("planner-"):
             if self.faulty is not None:
                 self.faulty.active = True
@@ -111,7 +112,8 @@ class Injector:
             self.loop.call_soon_threadsafe(send_sigterm)
 
     def _shrink_fence(self) -> None:
-        """A fence the vehicle is already 1 m outside of (about home, as the configured one)."""
+        """A fence (about home, as the configured one) the vehicle is already outside of: 1 m inside its distance
+        from home, or where it is still within 1.5 m of home, a ceiling 0.5 m under it."""
         import dataclasses
 
         import numpy as np
@@ -120,15 +122,20 @@ class Injector:
         s = app.link.snapshot()
         home = app.fence.home_ned_m
         d = float(np.hypot(*(s.pos_ned_m - home)[:2]))
-        cfg = dataclasses.replace(app.fence.cfg, shape="cylinder", radius_m=max(d - 1.0, 0.5))
+        if d >= 1.5:
+            cfg = dataclasses.replace(app.fence.cfg, shape="cylinder", radius_m=d - 1.0)
+        else:
+            ceiling = max(float(home[2] - s.pos_ned_m[2]) - 0.5, 0.5)
+            cfg = dataclasses.replace(app.fence.cfg, ceiling_m=ceiling, floor_m=ceiling - 1.0)
         app.set_geofence(cfg)
 
     def _safe_since(self, o: FaultOutcome) -> float | None:
         """When the fault's safe state first held (the application's clock), or None yet."""
         app, name, now = self.app, o.fault.name, self.app.now_s()
         mode = app.mode
-        if name in ("camera-stall", "camera-drop", "telemetry-stall"):
-            return now if mode in (Mode.HOLD, Mode.FAILSAFE) else None
+        if name in ("camera-stall", "camera-drop", "telemetry-stall"):  # the mode's own stamp, not the poll's
+            return next((t.t_s for t in list(app.report.transitions) if t.t_s >= (o.injected_s or 0.0)
+                         and t.dst in (Mode.HOLD.value, Mode.FAILSAFE.value)), None)
         if name.startswith("planner-"):
             first = self.faulty.first_bad_s if self.faulty is not None else None
             if first is None:

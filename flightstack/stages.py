@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Generic, Protocol, TypeVar
 
@@ -12,7 +13,7 @@ import numpy as np
 
 from perception.frames import quat_from_yaw
 from perception.pointcloud import DepthToCloud, PoseHistory
-from perception.types import DepthFrame, Pose
+from perception.types import DepthFrame, PointCloud, Pose
 from perception.voxelmap import RollingVoxelMap, VoxelMapConfig
 
 T = TypeVar("T")
@@ -61,6 +62,8 @@ class MapWindow:
     origin_ned_m: np.ndarray
     o_known: np.ndarray
     o_struck: np.ndarray
+    frames: int = 0
+    """Frames fused into the map when it was cut (a replay fuses as many before it cuts the same window)."""
 
 
 class MapStage:
@@ -78,6 +81,8 @@ class MapStage:
         self.frames = 0
         self.unplaced = 0
         """Frames dropped because no pose covered their stamp (telemetry late or the frame too old)."""
+        self.on_fused: Callable[[int, DepthFrame, Pose, PointCloud], None] | None = None
+        """Called on the map thread after each frame is fused: (sequence number, frame, pose, cloud)."""
         self._lock = threading.Lock()
 
     def push_pose(self, pose: Pose) -> None:
@@ -92,12 +97,20 @@ class MapStage:
             self.unplaced += 1
             return False
         cloud = self.to_cloud(frame, pose)  # the heavy part, outside the lock
+        seq = self.fuse(cloud, pose)
+        if self.on_fused is not None:
+            self.on_fused(seq, frame, pose, cloud)
+        return True
+
+    def fuse(self, cloud: PointCloud, pose: Pose) -> int:
+        """Fuse a cloud taken at ``pose`` (what ``integrate`` does once it has both; a replay gives both
+        itself). Returns the frame's sequence number (1, 2, ...)."""
         with self._lock:
             self.map.move_to(pose.pos_ned_m)
             self.map.integrate(cloud)
             self.map.mark_known(pose.pos_ned_m, self.swept_radius_m)
             self.frames += 1
-        return True
+            return self.frames
 
     def window(self, stamp_s: float, pos_ned_m: np.ndarray) -> MapWindow:
         with self._lock:
@@ -105,4 +118,5 @@ class MapStage:
             o_map, origin = self.map.window(pos_ned_m, self.shape, self.res_m)
             known = self.map.known_window(pos_ned_m, self.shape, self.res_m)
             struck = self.map.struck_window(pos_ned_m, self.shape, self.res_m)
-        return MapWindow(stamp_s, o_map, origin, known, struck)
+            frames = self.frames
+        return MapWindow(stamp_s, o_map, origin, known, struck, frames)

@@ -93,3 +93,14 @@ def parse_rtg_switch(text: str, flag: str = "--rtg-switch") -> tuple[float, floa
     if r0 == r1:
         raise _rtg_error(flag, text, "R0 and R1 are the same RTG: nothing switches", RTG_SWITCH_FORM)
     return t, r0, r1
+
+
+def check_out_file(path: str, suffix: str, flag: str) -> Path:
+    """An output file's path (``flag``): ending in ``suffix``, not a directory, in a folder that can hold it."""
+    p = Path(path)
+    if p.suffix != suffix:
+        raise UsageError(f"{flag} {p}: give a path ending in {suffix}")
+    if p.exists() and not p.is_file():
+        raise UsageError(f"{flag} {p}: exists and is not a file")
+    check_out_dir(p.parent if str(p.parent) else Path("."), flag)
+    return p

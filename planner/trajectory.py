@@ -38,6 +38,19 @@ class Trajectory:
         c[:, 0] = pos_ned_m
         return Trajectory.single(stamp_s, c, 1.0, planner)
 
+    def to_json(self) -> dict:
+        """The trajectory as JSON-able lists (recordings: ``recorder.topics``'s traj)."""
+        return {"stamp_s": float(self.stamp_s), "planner": self.planner,
+                "segments": [{"duration_s": float(s.duration_s), "coeffs": np.asarray(s.coeffs, float).tolist()}
+                             for s in self.segments]}
+
+    @staticmethod
+    def from_json(d: dict) -> Trajectory:
+        """What :meth:`to_json` wrote (JSON's null in a coefficient reads back as NaN)."""
+        segs = tuple(Segment(np.array(s["coeffs"], dtype=float).reshape(3, 6), float(s["duration_s"]))
+                     for s in d["segments"])
+        return Trajectory(float(d["stamp_s"]), segs, str(d.get("planner", "")))
+
     @property
     def duration_s(self) -> float:
         return float(sum(s.duration_s for s in self.segments))

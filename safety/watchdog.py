@@ -137,6 +137,12 @@ class Watchdog:
         """Every watched input within its age limit now (no hysteresis: what systemd's WATCHDOG=1 follows)."""
         return all(self.age_s(name, now_s) <= self.cfg.limit(name).max_age_s for name in self._last)
 
+    def next_stale_s(self) -> float:
+        """The soonest time a watched input that is fresh now turns stale if no data comes (inf: none watched).
+        The application checks then, so a stale input is found at its limit, not up to one check period late."""
+        return min((t + self.cfg.limit(n).max_age_s for n, t in self._last.items() if n not in self._stale),
+                   default=math.inf)
+
     def check(self, now_s: float) -> list[Verdict]:
         """The watched inputs that are stale at ``now_s`` (with hysteresis), most severe first."""
         out = []

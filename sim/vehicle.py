@@ -225,13 +225,16 @@ class SimPX4:
         """The API link neither sends nor receives for ``duration_s`` (what arrives meanwhile is lost)."""
         self._links[API].drop(duration_s)
 
-    def stall_telemetry(self, duration_s: float, keep_heartbeat: bool = True) -> None:
+    def stall_telemetry(self, duration_s: float, keep_heartbeat: bool = True) -> float:
         """For ``duration_s`` on both links: stop every stream but HEARTBEAT (``keep_heartbeat``), or the
         reverse, only HEARTBEAT stops (a vehicle that looks disconnected while its telemetry flows).
-        Command ACKs, PARAM_VALUEs and STATUSTEXTs still go out."""
+        Command ACKs, PARAM_VALUEs and STATUSTEXTs still go out. Returns when it began (``time.monotonic()``,
+        one clock for every process of the machine): nothing it stops is sent after that."""
         with self._lock:
-            self._stall_until = time.monotonic() + duration_s
+            began = time.monotonic()
+            self._stall_until = began + duration_s
             self._stall_keeps_heartbeat = keep_heartbeat
+        return began
 
     def refuse_offboard(self, reason: str | None = "refused by fault hook") -> None:
         """Refuse every switch to offboard (None: accept again, by the usual rules)."""

@@ -1,4 +1,5 @@
-"""The tiny learned-planner run shared by the learning tests: collect 4 trajectories, train a few steps, export."""
+"""Shared fixtures: the tiny learned-planner run of the learning tests (collect 4 trajectories, train a few steps,
+export), and a full disk for the flight recorder's tests."""
 
 import pytest
 
@@ -32,3 +33,32 @@ def model(tmp_path_factory):
     assert main(["train", "--data", str(data), "--out", str(out), "--config", str(root / "train.yaml"),
                  "--no-progress"]) == 0
     return root, data, out
+
+
+class FullDisk:
+    """A file that takes ``room`` bytes, then fails like a full disk."""
+
+    def __init__(self, f, room: int) -> None:
+        self.f, self.room = f, room
+
+    def write(self, data: bytes) -> int:
+        if len(data) > self.room:
+            raise OSError(28, "No space left on device")
+        self.room -= len(data)
+        return self.f.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.f, name)
+
+
+@pytest.fixture
+def full_disk(monkeypatch):
+    """``full_disk(room)``: from then on every file the recorder opens takes ``room`` bytes, then fails."""
+    import recorder.writer as writer_module
+
+    real_open = open
+
+    def fill(room: int) -> None:
+        monkeypatch.setattr(writer_module, "open", lambda p, mode: FullDisk(real_open(p, mode), room), raising=False)
+
+    return fill

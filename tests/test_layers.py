@@ -9,21 +9,24 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("core", "perception", "planner", "safety", "control", "flightstack", "sim", "learning")
-ONBOARD = ("core", "perception", "planner", "safety", "control", "flightstack")
+PACKAGES = ("core", "perception", "planner", "safety", "control", "recorder", "viz", "flightstack", "sim", "learning")
+ONBOARD = ("core", "perception", "planner", "safety", "control", "recorder", "flightstack")
 MAY_IMPORT = {
     "core": (),
     "perception": ("core",),
     "planner": ("core", "perception"),
     "safety": ("core", "perception", "planner"),
     "control": ("core", "perception", "planner", "safety"),
-    "flightstack": ("core", "perception", "planner", "safety", "control"),
+    "recorder": ("core",),
+    "viz": ("core", "perception", "planner"),
+    "flightstack": ("core", "perception", "planner", "safety", "control", "recorder"),
     "sim": ("core", "perception", "planner", "safety", "control"),
     "learning": ("core", "perception", "planner", "safety", "control", "sim"),
 }
 """Which packages each package's modules may import at module level."""
-LAZY_OFFLINE = {"flightstack": ("sim", "learning")}
-"""What a package may import only inside a function: the application's offline commands."""
+LAZY_OFFLINE = {"flightstack": ("sim", "learning", "viz")}
+"""What a package may import only inside a function: the application's offline commands (and the rerun view,
+an extra: rerun-sdk)."""
 TRAINING_ONLY = ("torch", "onnx", "onnxscript", "ray")
 """Third-party packages of the training pipeline alone."""
 

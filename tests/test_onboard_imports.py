@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-ONBOARD = ("core", "perception", "planner", "safety", "control", "flightstack")
+ONBOARD = ("core", "perception", "planner", "safety", "control", "recorder", "flightstack")
 OFFLINE = ("sim", "learning")
 BLOCKED = ("torch", "sim", "learning", "onnx", "onnxscript", "ray", "pymavlink", "dtaidistance", "pyulog",
            "matplotlib", "tqdm", "rerun", "pyrealsense2")

@@ -17,7 +17,6 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.optimize import minimize
 
 from planner.trajectory import Segment, Trajectory
 
@@ -182,6 +181,8 @@ def optimize(ctrl: np.ndarray, lo: int, hi: int, cost: CostFn, max_iter: int,
         work[lo:hi] = (start + r_inv @ y).reshape(shape)
         f, g = cost(work)
         return f, r_inv.T @ g[lo:hi].ravel()
+
+    from scipy.optimize import minimize  # here: scipy.optimize costs the onboard start ~0.2 s, only EGO/ViGO use it
 
     res = minimize(fun, np.zeros(len(start)), jac=True, method="L-BFGS-B",
                    options={"maxiter": max_iter, "maxcor": 16, "gtol": 1e-2, "ftol": 1e-5})

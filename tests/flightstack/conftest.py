@@ -73,7 +73,8 @@ def onboard_config(api_port: int, **sections: Any) -> OnboardConfig:
 class AppRig:
     """SimPX4 + ground station + FlightApp (see the module docstring). ``start()``, drive, ``close()``."""
 
-    def __init__(self, vehicle_params: dict[str, float] | None = None, **sections: Any) -> None:
+    def __init__(self, vehicle_params: dict[str, float] | None = None, recorders: tuple[Any, ...] = (),
+                 **sections: Any) -> None:
         self.gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=GCS_SYSID,
                                               source_component=M.MAV_COMP_ID_MISSIONPLANNER)
         api = free_udp_port()
@@ -82,7 +83,7 @@ class AppRig:
                           params={"MIS_TAKEOFF_ALT": 1.0, "COM_DISARM_LAND": 0.5, **(vehicle_params or {})})
         self.cfg = onboard_config(api, **sections)
         self.planner = FakeDT()
-        self.app = FlightApp(self.cfg, planner=self.planner, on_transition=self._on_transition)
+        self.app = FlightApp(self.cfg, planner=self.planner, on_transition=self._on_transition, recorders=recorders)
         self.report: AppReport | None = None
         self.run_error: BaseException | None = None
         self._msgs: list[Any] = []
@@ -239,8 +240,8 @@ def app_rig():
     rigs: list[AppRig] = []
 
     def make(vehicle_params: dict[str, float] | None = None, wait_ready_s: float | None = 15.0,
-             **sections: Any) -> AppRig:
-        rig = AppRig(vehicle_params, **sections)
+             recorders: tuple[Any, ...] = (), **sections: Any) -> AppRig:
+        rig = AppRig(vehicle_params, recorders, **sections)
         rigs.append(rig)
         return rig.start(wait_ready_s)
 

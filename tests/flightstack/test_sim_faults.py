@@ -51,3 +51,19 @@ def test_the_faulty_planner_is_calm_until_armed_then_bad(mode):
         way = traj.sample(obs.stamp_s + 1.0)[0] - obs.pos_ned_m
         assert way[0] > 0.9 and abs(way[1]) < 0.1  # straight at the pillar, north
     assert p.bad_outputs == 1 and p.first_bad_s is not None
+
+
+def test_a_camera_stall_then_a_fence_breach_each_reach_their_safe_state_within_the_bound():
+    """One flight of the whole stack over MAVLink (the injector's thread times each fault): the stalled camera holds
+    within the depth limit, and a fence breach while held leaves offboard for PX4 Hold."""
+    from flightstack.reliability import fly_faults, short_sim_config
+    from flightstack.sim_faults import Fault
+    from learning.settings import load_perception_config, load_sim_config
+
+    sim, perc = short_sim_config(load_sim_config()), load_perception_config()
+    summary = fly_faults("dt", (Fault("camera-stall", 9.0), Fault("geofence-breach", 12.0)), 1000, sim, perc)
+    by_name = {f["fault"]: f for f in summary["faults"]}
+    stall, fence = by_name["camera-stall"], by_name["geofence-breach"]
+    assert stall["held"] and 0.0 < stall["time_to_safe_s"] <= FAULTS["camera-stall"].bound_s
+    assert fence["held"] and fence["vehicle_mode_after"] == "HOLD" and fence["mode_after"] == "FAILSAFE"
+    assert not summary["collided"]

@@ -32,6 +32,17 @@ def test_a_fresh_input_is_not_stale_and_an_old_one_is_with_its_action():
     assert worst([]) is None
 
 
+def test_the_next_check_is_due_when_the_soonest_fresh_input_turns_stale():
+    wd = Watchdog(WatchdogConfig())
+    assert wd.next_stale_s() == math.inf  # nothing watched
+    wd.watch(["depth", "telemetry"], 0.0)
+    wd.beat("depth", 1.0)
+    wd.beat("telemetry", 1.1)
+    assert math.isclose(wd.next_stale_s(), 1.4)  # telemetry: 1.1 + 0.3 comes before depth's 1.0 + 0.5
+    assert wd.check(1.4) == [] and [v.name for v in wd.check(1.401)] == ["telemetry"]  # stale just after
+    assert math.isclose(wd.next_stale_s(), 1.5)  # a stale input is not due again: depth is next
+
+
 def test_a_stale_input_is_counted_once_and_recovers_only_after_recover_s():
     wd = Watchdog(WatchdogConfig(plan=InputLimit(1.0, "land"), recover_s=0.5))
     wd.watch(["plan"], 0.0)
