@@ -6,7 +6,7 @@ SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 export ORT_DISABLE_TELEMETRY := 1
 export RERUN_ANALYTICS := 0
 
-.PHONY: setup sim test lint bench fixtures jetson-check clean
+.PHONY: setup sim test lint bench fixtures mutation jetson-check clean
 
 setup: $(STAMP)
 
@@ -34,6 +34,12 @@ test: setup lint
 
 bench: setup
 	$(VENV)/bin/flightstack bench planner
+
+# Mutation testing of the core onboard modules against their own tests (minutes; not part of `make test`):
+# runs/mutation/report.md. mutmut (the `mutation` extra) is installed here only, not by setup.
+mutation: setup
+	$(PY) -m pip install -q -c constraints.txt -e '.[mutation]'
+	$(PY) scripts/mutation.py
 
 # Re-record the flight recordings the replay tests check (tests/data/README.md).
 fixtures: setup

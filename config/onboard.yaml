@@ -44,7 +44,7 @@ rc:
 
 watchdog:                     # while flying offboard; hold: in offboard until fresh for recover_s; land / failsafe: PX4
   depth: {max_age_s: 0.5, action: hold}       # frames fused into the map (only with a camera)
-  telemetry: {max_age_s: 0.3, action: hold}   # position; link.telemetry_timeout_s then fails safe
+  telemetry: {max_age_s: 0.25, action: hold}  # position, by arrival (held within 0.3 s of a stall); then link.telemetry_timeout_s
   plan: {max_age_s: 1.5, action: hold}        # the planner's last completed step (a hung planner)
   setpoint: {max_age_s: 0.1, action: failsafe}  # the 50 Hz stream (hold is not allowed: it needs the stream)
   recover_s: 1.0

@@ -42,7 +42,7 @@ FAULTS: dict[str, FaultSpec] = {s.name: s for s in (
     FaultSpec("offboard-reject", "PX4 holds, the application in FAILSAFE", 5.0),
     FaultSpec("geofence-breach", "hold at the fence", 0.5),
     FaultSpec("rc-loss", "the RTG at the card's safe end", 0.5 + 0.6),
-    FaultSpec("gps-degrade", "hold, then land (no 3D fix)", 1.0),
+    FaultSpec("gps-degrade", "PX4 lands (no 3D fix)", 1.0),
     FaultSpec("sigterm", "PX4 holds, the stream stopped", 1.0),
 )}
 """Each fault, its safe state and its bound; where a freshness limit decides, the bound is that limit (camera

@@ -134,8 +134,9 @@ class Injector:
         app, name, now = self.app, o.fault.name, self.app.now_s()
         mode = app.mode
         if name in ("camera-stall", "camera-drop", "telemetry-stall"):  # the mode's own stamp, not the poll's
+            stale = "telemetry" if name == "telemetry-stall" else "depth"  # held for this input, not another
             return next((t.t_s for t in list(app.report.transitions) if t.t_s >= (o.injected_s or 0.0)
-                         and t.dst in (Mode.HOLD.value, Mode.FAILSAFE.value)), None)
+                         and t.dst in (Mode.HOLD.value, Mode.FAILSAFE.value) and stale in t.cause), None)
         if name.startswith("planner-"):
             first = self.faulty.first_bad_s if self.faulty is not None else None
             if first is None:
@@ -153,8 +154,8 @@ class Injector:
             if knob is None or not app.report.rtg:
                 return None
             return now if abs(app.report.rtg[-1][1] - knob.safe) < 1e-6 else None
-        if name == "gps-degrade":
-            return now if mode in (Mode.FAILSAFE, Mode.LANDING) and self._px4_mode() in ("LAND", "HOLD") else None
+        if name == "gps-degrade":  # the application's own answer to the lost fix: PX4 lands
+            return now if app.report.gps_losses > 0 and self._px4_mode() == "LAND" else None
         if name == "sigterm":
             stream = app.streamer
             return now if self._px4_mode() not in ("OFFBOARD", None) and (stream is None or not stream.running) \

@@ -41,9 +41,11 @@ class InputLimit:
 class WatchdogConfig:
     depth: InputLimit = field(default_factory=lambda: InputLimit(0.5, "hold"))
     """Depth frames fused into the map (watched only where a camera is configured), by their capture stamp."""
-    telemetry: InputLimit = field(default_factory=lambda: InputLimit(0.3, "hold"))
-    """Position telemetry (LOCAL_POSITION_NED, ~30 Hz from PX4). Hold rides out a short gap on PX4's own
-    estimate; ``link.telemetry_timeout_s`` (1 s) ends the flight in FAILSAFE if it lasts."""
+    telemetry: InputLimit = field(default_factory=lambda: InputLimit(0.25, "hold"))
+    """Position telemetry (LOCAL_POSITION_NED, ~30 Hz from PX4), by its arrival. Hold rides out a short gap on
+    PX4's own estimate; ``link.telemetry_timeout_s`` (1 s) ends the flight in FAILSAFE if it lasts. 0.25 s, not
+    the 0.3 s the stack must hold within: a sample can arrive a few ms after the vehicle stopped sending, and the
+    check then runs a few ms late on the event loop (D62)."""
     plan: InputLimit = field(default_factory=lambda: InputLimit(1.5, "hold"))
     """The planner's last completed step (its plan or the fallback decided to fly), 2 Hz: a planner that hangs
     or overruns. Not the last plan the gate accepted: refusals are normal at the start of every flight (the map

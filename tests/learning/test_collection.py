@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 
 from learning.collect import CollectConfig
-from learning.collection import CollectError, _experts_view, _settings, prepare
+from learning.collection import SETTINGS_FILE, CollectError, _experts_view, _settings, prepare
 from learning.planners import PlannersConfig
 from learning.settings import SimConfig
 
@@ -18,7 +18,10 @@ def test_dt_runtime_settings_do_not_block_a_resume(tmp_path):
     base = PlannersConfig()
     prepare(tmp_path, _of(base))
     retuned_dt = dataclasses.replace(base, dt=dataclasses.replace(base.dt, repair_iters=base.dt.repair_iters + 1))
-    prepare(tmp_path, _of(retuned_dt))  # the experts fly the same: resumes
+    assert _of(retuned_dt) == _of(base)  # only the DT reads it: the settings that decide a resume are the same
+    before = (tmp_path / SETTINGS_FILE).read_bytes()
+    prepare(tmp_path, _of(retuned_dt))  # the experts fly the same: resumes, the settings left as they were
+    assert (tmp_path / SETTINGS_FILE).read_bytes() == before
 
 
 def test_expert_settings_block_a_resume(tmp_path):

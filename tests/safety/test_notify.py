@@ -128,7 +128,7 @@ def test_the_application_reports_ready_status_and_pings_only_while_fresh(flight_
     pings = [t for t, m in got if m == "WATCHDOG=1"]
     before = [t for t in pings if t < t_stall]
     assert len(before) >= 5
-    # telemetry 0.3 s old from +0.3 s on, back at +1.5 s (pings follow freshness itself, not the hysteresis)
+    # telemetry 0.25 s old from +0.25 s on, back at +1.5 s (pings follow freshness itself, not the hysteresis)
     silent = [t for t in pings if t_stall + 0.4 < t < t_stall + 1.45]
     assert silent == [], [round(t - t_stall, 2) for t in silent]
     assert any(t_stall + 1.5 < t < t_stall + 2.0 for t in pings)  # fresh again: pings again

@@ -22,7 +22,7 @@ def test_a_fresh_input_is_not_stale_and_an_old_one_is_with_its_action():
     wd.beat("telemetry", 0.9)
     wd.beat("setpoint", 0.99)
     assert wd.check(1.0) == []
-    v = wd.check(1.5)  # depth 0.6 s (limit 0.5), telemetry 0.6 s (0.3), setpoint 0.51 s (0.1)
+    v = wd.check(1.5)  # depth 0.6 s (limit 0.5), telemetry 0.6 s (0.25), setpoint 0.51 s (0.1)
     assert [x.name for x in v] == ["setpoint", "depth", "telemetry"]  # failsafe first, then the holds
     assert [x.action for x in v] == ["failsafe", "hold", "hold"]
     assert all(x.new for x in v)
@@ -38,8 +38,8 @@ def test_the_next_check_is_due_when_the_soonest_fresh_input_turns_stale():
     wd.watch(["depth", "telemetry"], 0.0)
     wd.beat("depth", 1.0)
     wd.beat("telemetry", 1.1)
-    assert math.isclose(wd.next_stale_s(), 1.4)  # telemetry: 1.1 + 0.3 comes before depth's 1.0 + 0.5
-    assert wd.check(1.4) == [] and [v.name for v in wd.check(1.401)] == ["telemetry"]  # stale just after
+    assert math.isclose(wd.next_stale_s(), 1.35)  # telemetry: 1.1 + 0.25 comes before depth's 1.0 + 0.5
+    assert wd.check(1.35) == [] and [v.name for v in wd.check(1.351)] == ["telemetry"]  # stale just after
     assert math.isclose(wd.next_stale_s(), 1.5)  # a stale input is not due again: depth is next
 
 
@@ -93,7 +93,7 @@ def test_unwatched_inputs_are_never_stale_and_old_or_nan_beats_are_ignored():
 
 def test_config_is_strict_and_refuses_a_hold_for_the_setpoint_stream():
     cfg = from_dict(WatchdogConfig, {"depth": {"max_age_s": 0.8}, "recover_s": 2.0})
-    assert cfg.depth == InputLimit(0.8, "hold") and cfg.telemetry.max_age_s == 0.3 and cfg.recover_s == 2.0
+    assert cfg.depth == InputLimit(0.8, "hold") and cfg.telemetry.max_age_s == 0.25 and cfg.recover_s == 2.0
     with pytest.raises(ConfigError, match=r"plan\.action: must be one of"):
         from_dict(WatchdogConfig, {"plan": {"action": "panic"}})
     with pytest.raises(ConfigError, match="rate_hz: must be >= 20"):
