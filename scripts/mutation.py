@@ -29,13 +29,15 @@ OUT = ROOT / "runs" / "mutation"
 EQUIVALENT = ROOT / "docs" / "mutation-equivalent.md"
 PACKAGES = ["core", "perception", "planner", "safety", "control", "recorder", "flightstack", "sim", "learning"]
 MODULES: dict[str, list[str]] = {
-    "planner/quintic.py": ["tests/planner/test_quintic.py"],
-    "planner/trajectory.py": ["tests/planner/test_quintic.py"],
-    "perception/voxelmap.py": ["tests/perception/test_voxelmap.py"],
-    "safety/gate.py": ["tests/safety/test_gate.py", "tests/safety/test_gate_unseen.py"],
-    "safety/watchdog.py": ["tests/safety/test_watchdog.py", "-k", "not hung and not without_the_guard"],
-    "control/setpoints.py": ["tests/control/test_setpoint_shaping.py"],
-    "control/rc_knob.py": ["tests/control/test_rc_knob.py"],
+    "planner/quintic.py": ["tests/planner/test_quintic.py", "tests/planner/test_quintic_properties.py"],
+    "planner/trajectory.py": ["tests/planner/test_trajectory.py", "tests/planner/test_quintic_properties.py"],
+    "perception/voxelmap.py": ["tests/perception/test_voxelmap.py", "tests/perception/test_voxelmap_properties.py"],
+    "safety/gate.py": ["tests/safety/test_gate.py", "tests/safety/test_gate_unseen.py",
+                       "tests/safety/test_gate_properties.py", "tests/safety/test_gate_rules.py"],
+    "safety/watchdog.py": ["tests/safety/test_watchdog.py", "tests/safety/test_watchdog_edges.py", "-k",
+                           "not hung and not without_the_guard"],
+    "control/setpoints.py": ["tests/control/test_setpoint_shaping.py", "tests/control/test_streamer.py"],
+    "control/rc_knob.py": ["tests/control/test_rc_knob.py", "tests/control/test_rc_knob_edges.py"],
     "sim/metrics.py": ["tests/sim/test_metrics.py"],
 }
 """Module → its own tests (pytest arguments). The watchdog's flight tests (a simulated PX4) are left out: they
@@ -53,6 +55,21 @@ def equivalent() -> dict[str, str]:
             if len(cells) >= 3 and cells[1].startswith("`") and "__mutmut_" in cells[1]:
                 out[cells[1].strip("`")] = cells[2]
     return out
+
+
+def dtype_only(diff: str) -> bool:
+    """The one rule of docs/mutation-equivalent.md: the mutant only drops the ``float`` dtype of an ``np.asarray``
+    / ``np.array`` (or makes it None) — the same values wherever the inputs are numbers."""
+    minus = [x[1:] for x in diff.splitlines() if x.startswith("-") and not x.startswith("---")]
+    plus = [x[1:] for x in diff.splitlines() if x.startswith("+") and not x.startswith("+++")]
+    if len(minus) != 1 or len(plus) != 1 or not re.search(r"\bnp\.(asarray|array)\(", minus[0]):
+        return False
+
+    def norm(line: str) -> str:
+        line = re.sub(r",\s*(dtype=)?(float|None)(?=\s*[),])", "", line)
+        return re.sub(r"\s+", "", line).replace(",)", ")")
+
+    return norm(minus[0]) == norm(plus[0]) and minus[0] != plus[0]
 
 
 def _copy_tree(dst: Path) -> None:
@@ -98,19 +115,20 @@ pytest_add_cli_args = {_toml_list(["-p", "no:cacheprovider", *extra])}
     if not status:
         raise RuntimeError(f"{module}: mutmut ran no mutant (exit {run.returncode}):\n{run.stdout[-3000:]}"
                            f"\n{run.stderr[-3000:]}")
-    eq = equivalent()
-    survivors = [n for n, s in status.items() if s == "survived" and n not in eq]
+    listed = equivalent()
     diffs = {n: subprocess.run([str(mutmut), "show", n], cwd=work, env=env, capture_output=True,
-                               text=True).stdout for n in survivors}
+                               text=True).stdout for n, s in status.items() if s == "survived" and n not in listed}
+    by_rule = sorted(n for n, d in diffs.items() if dtype_only(d))
+    survivors = {n: d for n, d in diffs.items() if n not in by_rule}
     killed = sum(s in ("killed", "timeout") for s in status.values())  # a mutant that hangs is caught
-    equiv = sum(n in eq for n, s in status.items() if s == "survived")
+    equiv = sum(n in listed for n, s in status.items() if s == "survived") + len(by_rule)
     judged = len(status) - equiv
     other = {s for s in status.values() if s not in ("killed", "survived")}  # timeouts, "no tests", ...
     return {"module": module, "tests": tests, "mutants": len(status), "killed": killed,
             "survived": len(survivors), "equivalent": equiv,
             "other": {s: sum(v == s for v in status.values()) for s in sorted(other)},
             "score": round(100.0 * killed / judged, 1) if judged else None, "wall_s": round(wall, 1),
-            "survivors": diffs}
+            "equivalent_by_rule": by_rule, "survivors": survivors}
 
 
 def render(rows: list[dict], command: str) -> str:
@@ -124,6 +142,10 @@ def render(rows: list[dict], command: str) -> str:
         ok = "yes" if r["score"] is not None and r["score"] >= TARGET else "no"
         lines.append(f"| `{r['module']}` | {r['mutants']} | {r['killed']} | {r['survived']} | {r['equivalent']} | "
                      f"{other} | {r['score']} % | {ok} |")
+    rule = [n for r in rows for n in r["equivalent_by_rule"]]
+    if rule:
+        lines += ["", f"Equivalent by the dtype rule of docs/mutation-equivalent.md ({len(rule)}): "
+                  + ", ".join(f"`{n}`" for n in rule)]
     for r in rows:
         if r["survivors"]:
             lines += ["", f"## Survivors in `{r['module']}`", ""]

@@ -2,6 +2,7 @@
 acceleration setpoint."""
 
 import numpy as np
+import pytest
 
 from control.setpoints import SetpointConfig, sample
 from planner import quintic
@@ -31,3 +32,19 @@ def test_drag_is_fed_forward_and_the_plan_is_led():
     # Past the plan's end the vehicle is at rest: nothing is fed forward, the end point holds.
     _, v_end, a_end = sample(plan, np.array([13.0]), SetpointConfig(drag_ff_per_s=0.8, lead_s=0.1))
     assert not v_end.any() and not a_end.any()
+
+
+def test_the_heading_looks_along_the_flown_plan_else_toward_where_a_withheld_plan_ends():
+    from control.setpoints import heading
+
+    here = np.array([1.0, 1.0, -1.5])
+    still = Trajectory.hold(0.0, here)
+    east = Trajectory.hold(0.0, here + np.array([0.0, 3.0, 0.0]))  # a plan that ends 3 m east
+    north = Trajectory.hold(0.0, here + np.array([2.0, 0.0, 0.0]))
+    assert heading(north, here, 0.0, 1.0) == pytest.approx(0.0)  # toward the flown plan
+    assert heading(north, here, 0.0, 1.0, withheld=east) == pytest.approx(0.0)  # it wins over a withheld one
+    assert heading(still, here, 0.0, 1.0) is None  # nothing ahead: hold the heading
+    assert heading(still, here, 0.0, 1.0, withheld=east) == pytest.approx(np.pi / 2)  # look where it would go
+    assert heading(still, here, 0.0, 1.0, withheld=Trajectory.hold(0.0, here + np.array([0.1, 0.1, 0.0]))) is None
+    south_west = Trajectory.hold(0.0, here - np.array([1.0, 1.0, 0.0]))
+    assert heading(south_west, here, 0.0, 1.0) == pytest.approx(-3 * np.pi / 4)  # from here, not from the origin

@@ -85,3 +85,45 @@ def test_a_two_segment_trajectory_runs_each_piece_in_turn_then_holds_its_end(p0,
     for deriv, got in enumerate((pos, vel, acc)):
         np.testing.assert_allclose(got, quintic.evaluate(c1, 0.5 * t2, deriv)[0], atol=1e-9)
     assert traj.is_finite()
+
+
+def _true_fit(seed: int, n: int, t_max: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A known quintic (head and tail) and ``n`` exact samples of it up to ``t_max``."""
+    rng = np.random.default_rng(seed)
+    head = quintic.head_from_state(rng.normal(0, 1, 3), rng.normal(0, 1, 3), rng.normal(0, 1, 3))
+    tail = rng.normal(0, 1, (3, 3))
+    tau = np.linspace(t_max / n, t_max, n)
+    return head, tail, tau, quintic.evaluate(quintic.from_head_tail(head, tail), tau)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), t_max=st.floats(0.15, 3.0))
+def test_exact_samples_give_back_the_tail_they_came_from_at_any_horizon(seed, t_max):
+    """The ridge is relative to each column's own scale: it keeps a short horizon (τ⁵ tiny) as exact as a long one."""
+    head, _, tau, points = _true_fit(seed, 10, t_max)
+    fit = quintic.fit_tail(head, tau, points)
+    got = quintic.evaluate(quintic.from_head_tail(head, fit), tau)
+    np.testing.assert_allclose(got, points, atol=1e-3 * max(1.0, float(np.abs(points).max())))
+
+
+def test_one_sample_is_still_a_well_posed_fit_that_passes_it():
+    head = quintic.head_from_state(np.zeros(3), np.ones(3), np.zeros(3))
+    fit = quintic.fit_tail(head, np.array([1.0]), np.array([[2.0, -1.0, 0.5]]))
+    assert np.all(np.isfinite(fit)) and np.abs(fit).max() < 10.0  # the ridge picks the small tail, not a huge one
+    got = quintic.evaluate(quintic.from_head_tail(head, fit), 1.0)[0]
+    np.testing.assert_allclose(got, [2.0, -1.0, 0.5], atol=1e-3)
+
+
+def test_the_acceleration_term_holds_the_acceleration_down_where_it_is_asked():
+    head, _, tau, points = _true_fit(3, 12, 2.0)
+    plain = quintic.fit_tail(head, tau, points)
+    at = np.array([1.0, 1.5])
+    held = quintic.fit_tail(head, tau, points, acc_weight_s2=50.0, acc_tau=at)
+    acc = lambda tail, t: np.abs(quintic.evaluate(quintic.from_head_tail(head, tail), t, 2)).max()  # noqa: E731
+    assert acc(held, at) < 0.05 * acc(plain, at)  # held down at acc_tau ...
+    assert acc(held, at) < acc(held, np.array([0.2]))  # ... more than elsewhere
+    # acc_tau defaults to the fit's own samples
+    np.testing.assert_allclose(quintic.fit_tail(head, tau, points, acc_weight_s2=1.0),
+                               quintic.fit_tail(head, tau, points, acc_weight_s2=1.0, acc_tau=tau), rtol=1e-12)
+    assert not np.allclose(quintic.fit_tail(head, tau, points, acc_weight_s2=1.0, acc_tau=at),
+                           quintic.fit_tail(head, tau, points, acc_weight_s2=1.0))
