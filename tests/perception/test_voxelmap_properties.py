@@ -129,8 +129,8 @@ def test_a_new_map_answers_distances_and_its_distance_field():
     field = m.distance_field()
     (cell,) = np.argwhere(m.occupied())
     assert field[tuple(cell)] == 0.0
-    assert abs(field[tuple(cell + [1, 0, 0])] - CFG.res_m) < 1e-9 and abs(field[tuple(cell + [2, 2, 0])]
-                                                                         - np.hypot(2, 2) * CFG.res_m) < 1e-9
+    assert abs(field[tuple(cell + np.array([1, 0, 0]))] - CFG.res_m) < 1e-9
+    assert abs(field[tuple(cell + np.array([2, 2, 0]))] - np.hypot(2, 2) * CFG.res_m) < 1e-9
 
 
 def test_the_config_needs_p_min_under_p_occ_and_allows_p_occ_at_p_max():
