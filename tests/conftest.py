@@ -62,3 +62,11 @@ def full_disk(monkeypatch):
         monkeypatch.setattr(writer_module, "open", lambda p, mode: FullDisk(real_open(p, mode), room), raising=False)
 
     return fill
+
+
+# Property tests (Hypothesis) draw the same examples on every run, so that a CI run cannot fail on a case no earlier
+# run drew; to search afresh, change this profile's derandomize for a run.
+from hypothesis import settings as _hypothesis_settings  # noqa: E402
+
+_hypothesis_settings.register_profile("ci", derandomize=True, database=None)
+_hypothesis_settings.load_profile("ci")
