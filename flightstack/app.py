@@ -426,12 +426,15 @@ class FlightApp(SafetyMixin, GroundStationMixin, RecordingMixin, StagesMixin):
         return None
 
     async def _leave_offboard(self) -> None:
-        """PX4 to Hold (offboard stop), then the stream ends: never the reverse, or PX4 would follow MAVSDK's
-        re-sent last setpoint with no stream behind it."""
-        with contextlib.suppress(LinkError):
-            if self.link.snapshot().flight_mode == "OFFBOARD":
-                await self.link.stop_offboard()
+        """The stream ends, then PX4 to Hold (offboard stop) right after. Not the reverse: a
+        setpoint sent while the stop waits for PX4's ack makes MAVSDK start re-sending it at 20 Hz again, for
+        the rest of the flight (through the landing). Until the stop, PX4 holds MAVSDK's re-sent last setpoint;
+        the stop ends that re-sending first, so a refused Hold still leaves PX4 without a stream (its failsafe)."""
+        in_offboard = self.link.snapshot().flight_mode == "OFFBOARD"
         await self._close_streamer()
+        with contextlib.suppress(LinkError):
+            if in_offboard:
+                await self.link.stop_offboard()
 
     async def _close_streamer(self) -> None:
         if self.streamer is not None:

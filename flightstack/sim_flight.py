@@ -267,16 +267,18 @@ def _summary(world: World, cfg: OnboardConfig, app: FlightApp, report: AppReport
         "rtg_history": [{"t_s": a, "rtg": b, "why": c} for a, b, c in report.rtg], "wall_s": round(wall_s, 2),
         "vehicle": cfg.link.url,
     }
+    st = None
     if px4 is not None and report.planning_s is not None:
-        span = report.planning_s[1] - report.planning_s[0]
-        st = px4.setpoint_stats(window_s=max(span, 1.0))
+        # the planning phase alone: before it the stream starts, after it MAVSDK's 20 Hz re-sending may follow
+        st = px4.setpoint_stats(between=(app.t0 + report.planning_s[0], app.t0 + report.planning_s[1]))
+        out["vehicle_transitions"] = px4.transitions()
+    if st is not None and st["rate_hz"] is not None:
         out.update(setpoint_rate_hz=round(st["rate_hz"], 2),
                    setpoint_interval_p50_ms=round(1e3 * st["interval_p50_s"], 2),
                    setpoint_interval_p99_ms=round(1e3 * st["interval_p99_s"], 2),
                    setpoint_interval_max_ms=round(1e3 * st["interval_max_s"], 2),
                    setpoints_measured_at="the simulated PX4, on arrival")
-        out["vehicle_transitions"] = px4.transitions()
-    elif report.stream:  # an external vehicle: the streamer's own measure, where they leave
+    elif px4 is None and report.stream:  # an external vehicle: the streamer's own measure, where they leave
         out.update(setpoint_rate_hz=round(report.stream["rate_hz"], 2),
                    setpoint_interval_p50_ms=round(report.stream["interval_p50_ms"], 2),
                    setpoint_interval_p99_ms=round(report.stream["interval_p99_ms"], 2),

@@ -214,10 +214,11 @@ class SimPX4:
         for link in self._links.values():
             self._send_param(link, name)
 
-    def setpoint_stats(self, window_s: float | None = None) -> dict:
-        """How the offboard setpoints arrived (all of them, or the last ``window_s`` s): count, rate_hz,
-        interval_p50_s, interval_p99_s, interval_max_s, last_age_s. Stamped on arrival at the vehicle."""
-        return self._cmdr.setpoints.stats(window_s)
+    def setpoint_stats(self, window_s: float | None = None, between: tuple[float, float] | None = None) -> dict:
+        """How the offboard setpoints arrived (all of them, the last ``window_s`` s, or ``between`` two
+        time.monotonic() stamps): count, rate_hz, interval_p50_s, interval_p99_s, interval_max_s, last_age_s.
+        Stamped on arrival at the vehicle."""
+        return self._cmdr.setpoints.stats(window_s, between=between)
 
     # --- fault hooks ---------------------------------------------------------------------------------------
 

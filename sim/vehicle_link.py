@@ -114,8 +114,10 @@ class SetpointLog:
             start = earlier
         return start
 
-    def stats(self, window_s: float | None = None, now_s: float | None = None) -> dict:
-        """Rate and inter-arrival intervals of the setpoints (of the last ``window_s`` seconds, or of all).
+    def stats(self, window_s: float | None = None, now_s: float | None = None,
+              between: tuple[float, float] | None = None) -> dict:
+        """Rate and inter-arrival intervals of the setpoints (of the last ``window_s`` seconds, of those that
+        arrived ``between`` two time.monotonic() stamps, or of all).
 
         Keys: count, rate_hz (count - 1 over the span first to last), interval_p50_s, interval_p99_s,
         interval_max_s, last_age_s (None where there are too few setpoints to say)."""
@@ -124,6 +126,8 @@ class SetpointLog:
             stamps = list(self._stamps)
         if window_s is not None:
             stamps = stamps[bisect.bisect_left(stamps, now_s - window_s):]
+        if between is not None:
+            stamps = stamps[bisect.bisect_left(stamps, between[0]):bisect.bisect_right(stamps, between[1])]
         out: dict = {"count": len(stamps), "rate_hz": None, "interval_p50_s": None, "interval_p99_s": None,
                      "interval_max_s": None, "last_age_s": now_s - stamps[-1] if stamps else None}
         if len(stamps) >= 2:

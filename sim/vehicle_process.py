@@ -82,8 +82,8 @@ class SimPX4Process:
     def truth(self) -> VehicleState:
         return self._ask("truth")
 
-    def setpoint_stats(self, window_s: float | None = None) -> dict:
-        return self._ask("setpoint_stats", window_s)
+    def setpoint_stats(self, window_s: float | None = None, between: tuple[float, float] | None = None) -> dict:
+        return self._ask("setpoint_stats", window_s, between)
 
     def transitions(self) -> list:
         return [dataclasses.asdict(t) if dataclasses.is_dataclass(t) else t for t in self._ask("transitions")]

@@ -174,7 +174,8 @@ def test_a_hung_event_loop_is_taken_out_of_offboard_by_the_loop_guard(flight_rig
     assert report.loop_guard_trips == 1 and report.outcome == "failsafe"
     # what the woken loop sees first ends it: PX4 out of offboard, or its own stale stream and telemetry
     fs = rig.causes("FAILSAFE")
-    assert len(fs) == 1 and ("PX4 left offboard: HOLD" in fs[0] or fs[0].startswith("watchdog: ")), fs
+    assert len(fs) == 1, fs
+    assert "PX4 left offboard: HOLD" in fs[0] or fs[0].startswith(("watchdog: ", "position telemetry")), fs
     assert rig.px4.flight_mode == "HOLD"
     assert not any(t.new == "OFFBOARD" for t in rig.px4.transitions() if t.stamp_s > t_hang)  # never back
     assert not rig.app.guard.armed
