@@ -42,13 +42,32 @@ def _check_flight(out):
 @pytest.mark.parametrize("planner", ["ego", "dt"])
 def test_sim_flies_the_onboard_stack_through_offboard_to_the_goal(planner, short_world, tmp_path):
     out = tmp_path / planner
-    assert main(["sim", "--planner", planner, "--sim-config", str(short_world), "--out", str(out), "--quiet"]) == 0
+    flags = ["--record", str(tmp_path / "f.mcap")] if planner == "dt" else []
+    assert main(["sim", "--planner", planner, *flags, "--sim-config", str(short_world), "--out", str(out),
+                 "--quiet"]) == 0
     summary = _check_flight(out)
     assert summary["setpoints_measured_at"] == "the simulated PX4, on arrival"
     modes = [t["new"] for t in summary["vehicle_transitions"]]
     assert "OFFBOARD" in modes and modes[-1] in ("LAND", "HOLD")  # PX4 itself went through offboard
     if planner == "dt":
         assert summary["rtg"] is not None and summary["model"] == "models/dt-default"
+        _check_replay(tmp_path / "f.mcap", tmp_path, summary)
+
+
+def _check_replay(recording, tmp_path, summary):
+    """The recording replays to the same plans (exit 0); a lower speed limit is a per-step diff (exit 1)."""
+    (rec,) = summary["recordings"]
+    assert rec["dropped"] == 0 and rec["error"] is None and rec["path"] == str(recording)
+    n_plans = summary["n_plans"]
+    assert main(["replay", str(recording), "--out", str(tmp_path / "same")]) == 0
+    same = json.loads((tmp_path / "same" / "replay.json").read_text())["summary"]
+    assert same["steps"] == n_plans and same["identical_steps"] == n_plans and same["frames_fused"] > 20
+    other = tmp_path / "gate.yaml"
+    other.write_text("planner:\n  speed_max_m_s: 0.4\n")  # the gate then refuses what flew
+    assert main(["replay", str(recording), "--onboard-config", str(other), "--out", str(tmp_path / "other")]) == 1
+    diff = json.loads((tmp_path / "other" / "replay.json").read_text())
+    assert diff["summary"]["differing_steps"] > 0 and diff["diffs"][0]["what"]
+    assert "## Steps that differ" in (tmp_path / "other" / "replay.md").read_text()
 
 
 def test_sim_flies_an_external_vehicle_process(short_world, tmp_path):
@@ -60,10 +79,13 @@ def test_sim_flies_an_external_vehicle_process(short_world, tmp_path):
         assert "simulated PX4 ready" in line, line
         out = tmp_path / "external"
         assert main(["sim", "--planner", "ego", "--vehicle", f"udpin://127.0.0.1:{api}", "--sim-config",
-                     str(short_world), "--out", str(out), "--quiet"]) == 0
+                     str(short_world), "--out", str(out), "--quiet", "--record", str(tmp_path / "x.mcap")]) == 0
         summary = _check_flight(out)
         assert summary["setpoints_measured_at"] == "the companion, on sending"
         assert summary["vehicle"] == f"udpin://127.0.0.1:{api}"
+        assert main(["replay", str(tmp_path / "x.mcap"), "--out", str(tmp_path / "replay")]) == 0
+        replayed = json.loads((tmp_path / "replay" / "replay.json").read_text())["summary"]
+        assert replayed["identical_steps"] == summary["n_plans"] == replayed["steps"]
     finally:
         proc.send_signal(signal.SIGINT)
         try:
