@@ -35,9 +35,6 @@ dt:                         # the DT runtime around the model (the model itself 
   symmetric_retries: true   # ...then ask under the 7 other plane symmetries (D23)...
   repair_iters: 4           # ...then push the DT's plan out to repair_clearance_m, up to 4 rounds (D30); 0 = off
   repair_clearance_m: 0.35
-  wide_clearance_m: 0.6     # at the card's safe RTG end, plans about to fly are pushed out to this clearance,
-                            #   narrowing to repair_clearance_m at its efficient end (D53); 0 = off
-  wide_guide_weight: 2.0    # the guide's way round prefers the wider way, up to 2 more per metre within that margin
   guide_clearance_m: 0.35   # where the straight way to the local target comes this close to a mapped obstacle,
                             #   show the DT a target turned round it (D35); 0 = off
   check_struck: true        # the repairs and guide count occupied every cell that has held a camera return (D36)

@@ -44,6 +44,9 @@ MODES = ("open-loop", "compare")
 ATOL = 1e-5
 """Coefficients, durations and stamps within this of the recorded ones are the same plan."""
 REQUIRED = ("/config", "/planner/step")
+RETIRED = {"dt": ("wide_clearance_m", "wide_guide_weight")}
+"""Planner settings, by ``planners.yaml`` section, that a recording's ``/config`` may hold and this runtime does
+not have: a replay drops them from the recorded config and says so in its notes."""
 
 
 @dataclass
@@ -110,7 +113,7 @@ def load_replay_configs(rec: Recording, onboard_yaml: str | None, planners_yaml:
     """The configs the flight ran with, from the recording (or the YAML files given instead)."""
     c = rec.messages["/config"][0]
     try:
-        onboard, planners = c["onboard"], c.get("planners")
+        onboard, planners = c["onboard"], without_retired(c.get("planners"))
         if onboard_yaml:  # the YAML's keys over the recorded config (ConfigError names a bad key in the file)
             onboard = merged(onboard, load_yaml(onboard_yaml))
         if planners_yaml:
@@ -125,6 +128,26 @@ def load_replay_configs(rec: Recording, onboard_yaml: str | None, planners_yaml:
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordingError(f"{rec.path}: its /config does not load: {exc}") from None
     return cfg, perc, pcfg, c.get("model")
+
+
+def without_retired(planners: dict | None) -> dict | None:
+    """A recorded planners config less the :data:`RETIRED` settings."""
+    if not isinstance(planners, dict):
+        return planners
+    out = dict(planners)
+    for section, keys in RETIRED.items():
+        if isinstance(out.get(section), dict):
+            out[section] = {k: v for k, v in out[section].items() if k not in keys}
+    return out
+
+
+def retired_in(rec: Recording) -> list[str]:
+    """The :data:`RETIRED` settings the recording's ``/config`` holds, as ``section.key``."""
+    planners = rec.messages["/config"][0].get("planners")
+    if not isinstance(planners, dict):
+        return []
+    return [f"{section}.{k}" for section, keys in RETIRED.items() if isinstance(planners.get(section), dict)
+            for k in keys if k in planners[section]]
 
 
 def merged(base: dict, over: dict) -> dict:
@@ -160,6 +183,9 @@ class Replayer:
             self.result.notes.append(f"RTG {rtg:g} at every step instead of the recorded")
         if onboard_yaml or planners_yaml:
             self.result.notes.append(f"config {onboard_yaml or planners_yaml} instead of the recorded one")
+        retired = retired_in(rec)
+        if retired:
+            self.result.notes.append(f"recorded settings this runtime does not have, ignored: {', '.join(retired)}")
         self.planner = make_planner(cfg.planner.planner, pcfg, repo_path(str(model_dir)), cfg.planner.rtg,
                                     self.checked.check)
         self.map: MapStage | None = None

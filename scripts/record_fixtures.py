@@ -18,9 +18,9 @@ FLIGHTS = {
     "grid-1000": ["--suite", "grid", "--seed", "1000"],
     "random-1001": ["--suite", "random", "--seed", "1001"],
     "rtg-switch": ["--suite", "grid", "--seed", "1002", "--rtg-switch", "4:9.5:16.5"],
-    "camera-dropout": ["--suite", "grid", "--seed", "1003", "--fault", "camera-drop@11"],
+    "camera-dropout": ["--suite", "grid", "--seed", "1003", "--fault", "camera-drop@9"],
 }
-"""Name -> the flight's flags (the fault comes ~4 s into planning; the switch 4 s into planning)."""
+"""Name -> the flight's flags (the fault comes ~2 s into planning, in the open; the switch 4 s into planning)."""
 
 
 def short_sim_yaml(folder: Path) -> Path:

@@ -152,7 +152,7 @@ class Flight:
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)
         new, withheld, reason = d.new, d.withheld, d.reason
         log.event(state.stamp_s, "plan", source=result.source if new is not None else None, own=result.own and
-                  new is not None, guided=result.guided, widened=result.widened and new is not None,
+                  new is not None, guided=result.guided,
                   reasons=[*result.reasons, *([reason] if d.gated else [])])
         if new is None:
             log.event(state.stamp_s, "no_plan", fallback=d.fallback, reason=reason, gate=d.gated)

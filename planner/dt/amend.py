@@ -1,5 +1,4 @@
-"""A DT plan pushed out of the clearance floor by the runtime's repair (``repair_iters``, D30) and widening
-(``wide_clearance_m``, D53)."""
+"""A DT plan pushed out of the clearance floor by the runtime's repair (``repair_iters``, D30)."""
 
 from __future__ import annotations
 
@@ -13,12 +12,9 @@ from planner.trajectory import Trajectory
 
 
 def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
-               refit: Callable[[np.ndarray], Trajectory], passes: Callable[[Trajectory], bool],
-               whole: bool = False) -> Trajectory | None:
-    """``traj`` pushed out of the clearance floor, the first round whose plan ``passes``, or None; with ``whole``,
-    the rounds go on (all ``rounds`` of them, or until no sample lies within ``want_m``) and the last round whose
-    plan passed is returned (the runtime's RTG margin, ``wide_clearance_m``: a plan that passed before it was
-    pushed is pushed as far as it can be).
+               refit: Callable[[np.ndarray], Trajectory], passes: Callable[[Trajectory], bool]) -> Trajectory | None:
+    """``traj`` pushed out of the clearance floor: the first of up to ``rounds`` rounds whose plan ``passes``, or
+    None (also where no sample lies within ``want_m`` any more before one passes).
 
     Each round moves every sample of the plan that lies within ``want_m`` of a known obstacle outward along the
     map's clearance gradient by the shortfall, then ``refit`` turns the samples' least-squares a3..a5 (3, 3),
@@ -27,7 +23,6 @@ def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
     seg = traj.segments[0]
     tau = np.linspace(0.0, seg.duration_s, 11)[1:]
     head = seg.coeffs[:, :3]
-    best = None
     for _ in range(rounds):
         pts = traj.sample(traj.stamp_s + tau)
         d, g = grid.distance_gradient(pts[:, :2])
@@ -38,7 +33,5 @@ def pushed_out(traj: Trajectory, grid: LocalGrid, want_m: float, rounds: int,
         pts[low, :2] += ((want_m - d[low]) / norm[low])[:, None] * g[low]
         traj = refit(quintic.fit_tail(head, tau, pts))
         if passes(traj):
-            if not whole:
-                return traj
-            best = traj
-    return best
+            return traj
+    return None

@@ -25,18 +25,15 @@ def in_sight(grid: LocalGrid, a_xy: np.ndarray, b_xy: np.ndarray, clearance_m: f
     return _first_in_sight(grid, a_xy, np.asarray(b_xy, dtype=float)[None], clearance_m) == 0
 
 
-def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0, prefer_m: float = 0.0,
-                  prefer_weight: float = 0.0) -> np.ndarray | None:
+def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> np.ndarray | None:
     """The local target turned round what blocks the straight way to it (NED, (3,)), or None where the straight
     way is clear, the target is within reach of the vehicle's cell, or the map gives no way round.
 
     The way is the least-cost 8-connected path over the local map to the target (moved off any obstacle): 1 per
     metre where the clearance is at least ``clearance_m``, up to 1 + ``toll`` at an obstacle, so that a vehicle
-    already inside that margin finds its way out; occupied cells are impassable. With ``prefer_m`` and
-    ``prefer_weight`` each metre also costs up to ``prefer_weight`` more the closer it lies to an obstacle within
-    ``prefer_m``, so that of two ways round nearly as long the wider is taken (the DT's ``wide_guide_weight``).
-    The new target lies toward the farthest vertex of that path, within the target's distance, that the vehicle
-    sees in a straight line, at the target's distance (or less, to stay inside the window) and height."""
+    already inside that margin finds its way out; occupied cells are impassable. The new target lies toward the
+    farthest vertex of that path, within the target's distance, that the vehicle sees in a straight line, at the
+    target's distance (or less, to stay inside the window) and height."""
     grid = LocalGrid.from_observation(obs)
     pos = np.asarray(obs.pos_ned_m, dtype=float)
     target = np.asarray(obs.local_target_ned_m, dtype=float)
@@ -48,8 +45,6 @@ def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0, pre
     if end is None:
         return None
     cost = 1.0 + toll * np.clip((clearance_m - grid.clearance) / clearance_m, 0.0, 1.0)
-    if prefer_m > 0 and prefer_weight > 0:
-        cost += prefer_weight * np.clip((prefer_m - grid.clearance) / prefer_m, 0.0, 1.0)
     cost[grid.occupied] = np.inf
     path = grid_path(grid, here, end, cost)
     if path is None or len(path) < 2:

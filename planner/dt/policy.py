@@ -28,7 +28,7 @@ from planner.dt.amend import pushed_out
 from planner.dt.card import CardError, ModelCard, load_card
 from planner.dt.guide import guided_target
 from planner.dt.normalization import Normalization, symmetries, transform_actions, transform_maps, transform_xy
-from planner.dt.runtime import DTRuntimeConfig, wide_margin_m
+from planner.dt.runtime import DTRuntimeConfig
 from planner.localgrid import LocalGrid
 from planner.observation import Observation, target_velocity, with_struck
 from planner.protocol import PlanResult
@@ -64,11 +64,6 @@ def _passes(traj: Trajectory, obs: Observation) -> None:
     return None
 
 
-WIDE_KEEP_PROGRESS = 0.75
-"""A plan widened to the RTG's margin (``wide_clearance_m``) must still close this share of the distance the DT's
-own plan closes toward the local target, by its end and by ``WIDE_FIRST_S``."""
-WIDE_FIRST_S = 0.5
-"""The plan period (2 Hz): all of a plan that flies before the next replaces it."""
 RETRIED = ("too_fast", "vertical", "unseen", "unsafe")
 """The gate's reasons the retries and the repair answer (a non-finite answer is not retried)."""
 
@@ -157,12 +152,8 @@ class DTPlanner:
 
         def result(plan: Trajectory | None, source: str = "plan", reasons: tuple[str, ...] = (),
                    withheld: Trajectory | None = None) -> PlanResult:
-            widened = False
-            if plan is not None:
-                wide = self._widened(plan, obs)
-                plan, widened = (plan, False) if wide is None else (wide, True)
             timings["total"] = (time.perf_counter() - t0) * 1e3
-            return PlanResult(plan, self.name, source, guided, widened, reasons, withheld, timings)
+            return PlanResult(plan, self.name, source, guided, reasons, withheld, timings)
 
         if traj is None:
             self._ctx.pop()  # a bad output must not become context for the next step
@@ -191,8 +182,7 @@ class DTPlanner:
         (``guide_clearance_m``), and whether it was."""
         if self.cfg.guide_clearance_m <= 0:
             return obs, False
-        target = guided_target(obs, self.cfg.guide_clearance_m, prefer_m=wide_margin_m(self.cfg, self.knob, self.rtg),
-                               prefer_weight=self.cfg.wide_guide_weight)
+        target = guided_target(obs, self.cfg.guide_clearance_m)
         if target is None:
             return obs, False
         speed = float(np.linalg.norm(obs.target_vel_ned_m_s))
@@ -220,36 +210,12 @@ class DTPlanner:
         traj, reject = self._ask(obs)
         return (withheld if traj is None else traj), reject
 
-    def _pushed(self, traj: Trajectory, obs: Observation, want_m: float, passes: Callable[[Trajectory], bool],
-                whole: bool = False) -> Trajectory | None:
+    def _pushed(self, traj: Trajectory, obs: Observation, want_m: float,
+                passes: Callable[[Trajectory], bool]) -> Trajectory | None:
         """The plan pushed out to ``want_m`` (``planner.dt.amend.pushed_out``), refit from the observation's
         reference state, ``repair_iters`` rounds."""
         return pushed_out(traj, LocalGrid.from_observation(obs), want_m, self.cfg.repair_iters,
-                          lambda tail: self._trajectory(tail.ravel(), obs), passes, whole=whole)
-
-    def _widened(self, traj: Trajectory, obs: Observation) -> Trajectory | None:
-        """``wide_clearance_m``: the plan about to fly pushed out to the margin the RTG asks for, where it comes
-        closer, as far as the pushed plan passes the gate and still makes ``WIDE_KEEP_PROGRESS`` of the plan's
-        way toward the local target; None where it is not widened. Without the second condition a vehicle
-        between two obstacles nearer together than twice the margin is pushed back at every step and never
-        gets through (D53)."""
-        want = wide_margin_m(self.cfg, self.knob, self.rtg)
-        if want <= 0 or self.cfg.repair_iters <= 0:
-            return None
-        at = obs.stamp_s + np.array([WIDE_FIRST_S, traj.duration_s])
-        target = np.asarray(obs.local_target_ned_m, dtype=float)
-        start = float(np.linalg.norm(target - np.asarray(obs.pos_ned_m)))
-
-        def gains(t: Trajectory) -> np.ndarray:
-            return start - np.linalg.norm(t.sample(at) - target, axis=1)
-
-        own = gains(traj)
-        least = own - (1.0 - WIDE_KEEP_PROGRESS) * np.maximum(own, 0.0)
-
-        def passes(t: Trajectory) -> bool:
-            return bool(np.all(gains(t) >= least - 1e-9)) and self.check(t, obs) is None
-
-        return self._pushed(traj, obs, want, passes, whole=True)
+                          lambda tail: self._trajectory(tail.ravel(), obs), passes)
 
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
         """The DT's answer to the context as it stands, checked: (plan, None) if it may fly, (plan, why not),

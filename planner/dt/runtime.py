@@ -1,5 +1,6 @@
 """The onboard DT runtime's settings (``planners.yaml`` section ``dt``): the retries, the repair and the aids
-that stand between the learned model and the safety gate. Plain data and NumPy; no onnxruntime here.
+that stand between the learned model and the safety gate. None of them reads the RTG: only the model does. Plain
+data; no onnxruntime here.
 
 The gate itself (``safety/gate.py``) is not configured here: the runtime is handed the gate's check and asks it
 of every plan it considers, so that what it returns is what the gate lets fly.
@@ -8,8 +9,6 @@ of every plan it considers, so that what it returns is what the gate lets fly.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
-from planner.dt.card import RTGKnob
 
 
 @dataclass(frozen=True)
@@ -32,16 +31,6 @@ class DTRuntimeConfig:
     it, a vehicle stopped beside a pillar that the DT keeps pressing towards stays there (D30)."""
     repair_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 2.0})
     """Where a repair pushes the plan's samples: a little past the gate's clearance floor (0.3 m)."""
-    wide_clearance_m: float = field(default=0.6, metadata={"min": 0.0, "max": 2.0, "off": 0.0})
-    """At the safe end of the model's RTG knob (the card's ``rtg_knob``) or beyond, every plan about to fly that
-    comes closer than this to a known obstacle within its horizon is pushed out to it, narrowing linearly to
-    ``repair_clearance_m`` at the efficient end; the pushed plan flies if it passes the gate and keeps most of
-    the plan's way toward the local target (``WIDE_KEEP_PROGRESS``), else the plan as it was (D53). 0 = off. A
-    runtime aid that reads the RTG; the gate's margin does not."""
-    wide_guide_weight: float = field(default=2.0, metadata={"min": 0.0, "off": 0.0})
-    """The guide's way round prefers the wider of two ways nearly as long: each metre of it costs up to this much
-    more the nearer it lies to an obstacle within the margin the RTG asks for (``wide_margin_m``), while the
-    guide's clearance stays ``guide_clearance_m`` (D53). 0 = off."""
     guide_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 1.0})
     """When the straight way to the local target comes closer than this to a known obstacle, the DT is shown a
     target at the same distance turned toward the farthest point in sight along the least-cost way round on the
@@ -51,12 +40,3 @@ class DTRuntimeConfig:
     """The repairs and the guide count occupied every cell that has held a camera return since it entered the map
     (``Observation.o_struck``), as the gate does; the DT still sees the map it was trained on (D36)."""
 
-
-def wide_margin_m(cfg: DTRuntimeConfig, knob: RTGKnob, rtg: float) -> float:
-    """The clearance ``wide_clearance_m`` asks of a plan flown at ``rtg``; 0 where it asks no more than the
-    repair's floor (or is off)."""
-    floor = cfg.repair_clearance_m
-    if cfg.wide_clearance_m <= floor:
-        return 0.0
-    want = floor + knob.share_safe(rtg) * (cfg.wide_clearance_m - floor)
-    return want if want > floor + 1e-9 else 0.0

@@ -2,6 +2,8 @@
 pose or a CSV of poses; a `flightstack sim` killed with SIGKILL mid-flight leaves a recording that replays up to
 the kill."""
 
+import copy
+import dataclasses
 import json
 import os
 import signal
@@ -14,6 +16,7 @@ import numpy as np
 import pytest
 
 from flightstack.cli import main
+from flightstack.replay import Replayer
 from recorder.reader import read_recording
 
 DATA = Path(__file__).resolve().parent.parent / "data"
@@ -43,6 +46,22 @@ def test_a_recording_cut_in_its_middle_replays_what_it_holds(tmp_path):
     full = read_recording(DATA / "grid-1000.mcap")
     assert s["truncated"] is True and s["end_reason"].startswith("truncated after")
     assert 0 < s["steps"] < len(full.messages["/planner/step"]) and s["identical_steps"] == s["steps"]
+
+
+def test_a_recording_with_settings_and_step_keys_this_runtime_lacks_replays_the_same():
+    """A recording whose /config holds ``dt`` settings that no longer exist (``replay.RETIRED``) and whose step
+    messages carry a ``widened`` key in their meta replays as the one without them, with a note."""
+    rec = read_recording(DATA / "random-1001.mcap")
+    config = copy.deepcopy(rec.messages["/config"])
+    config[0]["planners"]["dt"].update(wide_clearance_m=0.6, wide_guide_weight=2.0)
+    steps = copy.deepcopy(rec.messages["/planner/step"])
+    for k, m in enumerate(steps):
+        m["result"]["meta"]["widened"] = k % 2 == 0
+    old = dataclasses.replace(rec, messages={**rec.messages, "/config": config, "/planner/step": steps})
+    res = Replayer(old, "compare").run()
+    assert res.steps == len(steps) and res.diffs == [] and res.identical == res.steps
+    assert any("dt.wide_clearance_m, dt.wide_guide_weight" in n for n in res.notes)
+    assert not any("wide_" in n for n in Replayer(rec, "compare").result.notes)
 
 
 def _wall(distance_m: float, n: int = 5) -> list[np.ndarray]:

@@ -79,8 +79,7 @@ def test_the_dt_is_shown_the_guided_target_and_judged_against_it(model):
     _, obs = observe([cylinder((12.0, 10.0), 0.5, 4.0)])
     shown = {}
     for c in (0.0, 0.35):
-        # no gate (every plan passes) and no widening margin for the guide to prefer
-        p = DTPlanner(out, cfg=DTRuntimeConfig(guide_clearance_m=c, wide_clearance_m=0.0))
+        p = DTPlanner(out, cfg=DTRuntimeConfig(guide_clearance_m=c))  # no gate: every plan passes
         p.reset(GOAL)
         result = p.plan(obs)
         shown[c] = (result.guided, np.array(p._ctx[-1][4]))
@@ -105,18 +104,3 @@ def test_a_turned_target_stays_inside_a_small_window():
     assert target is not None
     assert np.abs(target[:2] - START[:2]).max() <= 2.0 - 0.2 + 1e-9
     assert np.linalg.norm(target[:2] - START[:2]) < np.linalg.norm(obs.local_target_ned_m[:2] - START[:2])
-
-
-def test_a_wide_preference_takes_the_wider_of_two_ways_nearly_as_long():
-    # The pillar sits to the left (+y) of the straight way, so the shorter way round is to the right, through a
-    # gap to a wall; the way to the left is open and longer.
-    def ways(gap_m: float) -> tuple[np.ndarray, np.ndarray]:
-        top = 10.3 - 0.5 - gap_m  # the wall's top edge
-        _, obs = observe([cylinder((12.0, 10.3), 0.5, 4.0), box((12.0, top - 0.5), (1.0, 0.5), 0.0, 4.0)])
-        assert np.allclose(guided_target(obs, 0.35, prefer_m=0.6, prefer_weight=0.0), guided_target(obs, 0.35))
-        return guided_target(obs, 0.35), guided_target(obs, 0.35, prefer_m=0.6, prefer_weight=2.0)
-
-    plain, wide = ways(1.0)  # 0.5 m clearance in the gap: inside the 0.6 m preferred
-    assert plain[1] < START[1] < wide[1]  # the shortest way through the gap; the wider way round the open side
-    plain, wide = ways(1.2)  # 0.6 m in the gap: nothing to prefer, the shortest way either way
-    assert plain[1] < START[1] and wide[1] < START[1]

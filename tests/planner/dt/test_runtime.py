@@ -1,6 +1,6 @@
 """The onboard DT runtime (planner/dt/policy.py) on the tiny trained model: what each plan step returns
-(``PlanResult``), the gate's check it is handed, its retries (restart, symmetric copies, repair) and the widening
-at the safe end of the RTG knob; its results through the RTG schedule and in a flight's log."""
+(``PlanResult``), the gate's check it is handed and its retries (restart, symmetric copies, repair); its results
+through the RTG schedule and in a flight's log."""
 
 from __future__ import annotations
 
@@ -10,10 +10,9 @@ import numpy as np
 import pytest
 
 from planner import quintic
-from planner.dt.card import RTGKnob
 from planner.dt.policy import DTPlanner
 from planner.dt.rtg_schedule import ScheduledRTG
-from planner.dt.runtime import DTRuntimeConfig, wide_margin_m
+from planner.dt.runtime import DTRuntimeConfig
 from planner.localgrid import LocalGrid
 from planner.observation import ObservationConfig, build_observation
 from safety.gate import Gate, GateConfig
@@ -22,8 +21,8 @@ OBS_CFG = ObservationConfig()
 ORIGIN = np.array([-3.9, -3.9, -1.9])
 EMPTY = np.zeros(OBS_CFG.shape, np.uint8)
 HERE = (1.05, 1.05, -1.5)
-NO_RETRIES = DTRuntimeConfig(symmetric_retries=False, repair_iters=0, wide_clearance_m=0.0)
-"""The DT's plan as it is: no retry, no repair and no widening."""
+NO_RETRIES = DTRuntimeConfig(symmetric_retries=False, repair_iters=0)
+"""The DT's plan as it is: no retry and no repair."""
 
 
 def _rest_obs(o_map, pos=HERE, vel=(0.0, 0.0, 0.0), goal=(20.0, 1.0, -1.5), yaw=None, stamp=0.0):
@@ -182,7 +181,7 @@ def test_withheld_plan_is_replaced_by_a_symmetric_copy_that_passes(model):
     assert off.trajectory is None and off.reason == "unsafe"  # straight on, into the wall
     p = _dt(out, dataclasses.replace(NO_RETRIES, symmetric_retries=True), GateConfig(), _Ahead)
     result = p.plan(obs)
-    assert result.source == "symmetric" and result.reasons == ("unsafe",) and not result.own
+    assert result.source == "symmetric" and result.reasons == ("unsafe",)
     assert Gate().check(result.trajectory, obs) is None
     # of the copies that pass (back off, or along the wall either way) the one ending nearest the target
     np.testing.assert_allclose(np.abs(_end(result.trajectory, obs)[:2]), [0.0, 1.0], atol=1e-6)
@@ -196,7 +195,7 @@ def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(mode
     off = _dt(out, NO_RETRIES, GateConfig(), _Ahead).plan(obs)
     assert off.trajectory is None and off.reason == "unsafe"
     result = _dt(out, dataclasses.replace(NO_RETRIES, repair_iters=4), GateConfig(), _Ahead).plan(obs)
-    assert result.source == "repaired" and result.reasons == ("unsafe",) and not result.widened
+    assert result.source == "repaired" and result.reasons == ("unsafe",)
     plan = result.trajectory
     assert Gate().check(plan, obs) is None  # it passed the whole check
     grid = LocalGrid.from_observation(obs)
@@ -205,45 +204,6 @@ def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(mode
     end = _end(plan, obs)
     assert end[0] > 0.5 and end[1] > 0.1  # still on the way, sliding to the pillar's open (right, +y) side
     np.testing.assert_allclose(plan.state(0.0)[0], obs.pos_ned_m, atol=1e-9)  # from the reference state
-
-
-def test_the_shield_widens_a_passing_plan_at_the_safe_end_and_leaves_it_at_the_efficient_end(model):
-    _, _, out = model
-    # A pillar of radius 0.3 m beside the way: straight on (+x, 1 m in 2 s) passes 0.5 m from its surface.
-    obs = _rest_obs(_pillar(1.85, 0.25))
-    grid = LocalGrid.from_observation(obs)
-    fine = np.linspace(0.0, 2.0, 81)
-    plans = {}
-    for wide in (0.0, 0.8):
-        p = _dt(out, DTRuntimeConfig(symmetric_retries=False, wide_clearance_m=wide), GateConfig(), _Ahead)
-        for safe, rtg in ((True, p.knob.safe), (False, p.knob.efficient)):
-            p.reset(obs.goal_ned_m)
-            p.set_rtg(rtg)
-            result = p.plan(obs)
-            assert result.trajectory is not None and result.source == "plan" and result.reasons == ()
-            assert Gate().check(result.trajectory, obs) is None
-            plans[wide, safe] = result
-    near = {k: grid.distance(v.trajectory.sample(fine)[:, :2]).min() for k, v in plans.items()}
-    assert near[0.0, True] == pytest.approx(0.5, abs=0.06)  # off: the DT's plan as it is
-    assert plans[0.0, True].own and plans[0.0, False].own
-    widened = plans[0.8, True]
-    assert widened.widened and not widened.own
-    assert near[0.8, True] >= 0.7  # the safe end: pushed out toward 0.8 m, away from the pillar
-    assert _end(widened.trajectory, obs)[0] > 0.5  # still on its way
-    np.testing.assert_allclose(widened.trajectory.state(0.0)[0], obs.pos_ned_m, atol=1e-9)  # from the reference
-    same = plans[0.8, False]  # the efficient end: the usual floor only, the DT's plan flies as it is
-    assert not same.widened and same.own
-    np.testing.assert_allclose(same.trajectory.sample(fine), plans[0.0, False].trajectory.sample(fine), atol=1e-12)
-
-
-def test_the_widening_margin_narrows_from_the_safe_end_to_the_repair_floor_at_the_efficient_end():
-    knob = RTGKnob(safe=9.5, efficient=16.5, default=12.0)
-    mid = DTRuntimeConfig(wide_clearance_m=0.8)
-    assert wide_margin_m(mid, knob, 9.0) == pytest.approx(0.8)  # beyond the safe end
-    assert wide_margin_m(mid, knob, 16.5) == 0.0 and wide_margin_m(mid, knob, 20.0) == 0.0
-    assert wide_margin_m(mid, knob, 13.0) == pytest.approx(0.35 + 0.45 * 0.5)
-    assert wide_margin_m(DTRuntimeConfig(wide_clearance_m=0.0), knob, 0.0) == 0.0  # 0 is off
-    assert wide_margin_m(DTRuntimeConfig(wide_clearance_m=0.3), knob, 0.0) == 0.0  # no wider than the repair's
 
 
 def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):
@@ -317,7 +277,7 @@ def test_a_dt_flight_logs_each_plan_step_with_how_the_plan_came_about(model):
     for e, r in zip(steps, results):
         flown = r.trajectory is not None
         assert e["source"] == (r.source if flown else None)
-        assert e["own"] == r.own and e["guided"] == r.guided and e["widened"] == (r.widened and flown)
+        assert e["own"] == r.own and e["guided"] == r.guided and "widened" not in e
         assert e["reasons"] == list(r.reasons)
     no_plan = [e for e in log.events if e["kind"] == "no_plan"]
     assert len(no_plan) == sum(r.trajectory is None for r in results)
