@@ -133,9 +133,17 @@ class ClearanceEncoder(nn.Module):
         occ = o_map.amax(dim=3)[:, None]  # (B, 1, X, Y): occupied at any height
         chans = []
         for r in self.radii:
-            near = F.max_pool2d(occ, 2 * r + 1, stride=1, padding=r) if r > 0 else occ
+            near = occ if r == 0 else (_box_sum(occ, r) > 0.5).to(occ.dtype)
             chans.append(F.avg_pool2d(near, self.coarse))
         return torch.cat(chans, dim=1).flatten(1)
+
+
+def _box_sum(x: torch.Tensor, r: int) -> torch.Tensor:
+    """(B, 1, X, Y): the sum of ``x`` over the (2r+1)² square about each cell (zero outside), from an integral
+    image: the same as a max-pool's "any within r" for 0/1 cells, at a few operations a cell whatever r."""
+    w = 2 * r + 1
+    s = F.pad(x, (r + 1, r, r + 1, r)).cumsum(-2).cumsum(-1)
+    return s[..., w:, w:] - s[..., :-w, w:] - s[..., w:, :-w] + s[..., :-w, :-w]
 
 
 def make_encoder(cfg: AEConfig, obs_shape: tuple[int, int, int], res_m: float) -> nn.Module:
