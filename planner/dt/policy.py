@@ -172,7 +172,7 @@ class DTPlanner:
                 if sym is not None:
                     return result(sym, "symmetric", tuple(reasons))
             if self.cfg.repair_iters > 0:
-                fixed = self._pushed(traj, obs, self.cfg.repair_clearance_m, lambda t: self.check(t, obs) is None)
+                fixed = self._repaired(traj, obs)
                 if fixed is not None:
                     return result(fixed, "repaired", tuple(reasons))
         return result(None, reasons=tuple(reasons), withheld=traj)
@@ -210,12 +210,11 @@ class DTPlanner:
         traj, reject = self._ask(obs)
         return (withheld if traj is None else traj), reject
 
-    def _pushed(self, traj: Trajectory, obs: Observation, want_m: float,
-                passes: Callable[[Trajectory], bool]) -> Trajectory | None:
-        """The plan pushed out to ``want_m`` (``planner.dt.amend.pushed_out``), refit from the observation's
-        reference state, ``repair_iters`` rounds."""
-        return pushed_out(traj, LocalGrid.from_observation(obs), want_m, self.cfg.repair_iters,
-                          lambda tail: self._trajectory(tail.ravel(), obs), passes)
+    def _repaired(self, traj: Trajectory, obs: Observation) -> Trajectory | None:
+        """The plan pushed out to ``repair_clearance_m`` (``planner.dt.amend.pushed_out``), refit from the
+        observation's reference state, ``repair_iters`` rounds; the first round the gate passes, or None."""
+        return pushed_out(traj, LocalGrid.from_observation(obs), self.cfg.repair_clearance_m, self.cfg.repair_iters,
+                          lambda tail: self._trajectory(tail.ravel(), obs), lambda t: self.check(t, obs) is None)
 
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
         """The DT's answer to the context as it stands, checked: (plan, None) if it may fly, (plan, why not),
