@@ -20,9 +20,7 @@
 # threads: 2
 # flush_denormal: false       # true: ~3x faster autoencoder steps late in training (D27); the shipped model ran without
 # checkpoint_every: 1000
-# ae: {kind: autoencoder, channels: [8, 16, 32], latent_dim: 128, patch: [2, 4, 4]}
-#   kind: clearance: no phase 1; the DT sees, per radius, the share of each coarse cell within that distance of
-#   an obstacle: {kind: clearance, radii_m: [0.0, 0.3, 0.6, 1.2], coarse_cells: 5} (D65)
+# ae: {channels: [8, 16, 32], latent_dim: 128, patch: [2, 4, 4]}
 # ae_train:
 #   steps: 4000
 #   batch: 64

@@ -18,20 +18,10 @@ from torch.nn import functional as F
 
 @dataclass(frozen=True)
 class AEConfig:
-    kind: str = field(default="autoencoder", metadata={"choices": ("autoencoder", "clearance")})
-    """What the DT sees of the map. ``autoencoder``: phase 1 trains a 3D-convolutional autoencoder and the DT sees
-    its frozen latent. ``clearance``: no phase 1; the DT sees :class:`ClearanceEncoder`'s fixed reading of how near
-    the obstacles are (``radii_m``, ``coarse_cells``), which says distance, not only occupancy."""
     channels: tuple[int, int, int] = field(default=(8, 16, 32), metadata={"min": 1})
     latent_dim: int = field(default=128, metadata={"min": 8})
-    """The autoencoder's latent size (``clearance``: set by its radii and cells instead)."""
     patch: tuple[int, int, int] = field(default=(2, 4, 4), metadata={"min": 1})
     """First layer's kernel = stride over (z, x, y): a patchifying Conv3d."""
-    radii_m: tuple[float, ...] = field(default=(0.0, 0.3, 0.6, 1.2), metadata={"min": 0.0})
-    """``clearance``: one channel per radius: the share of each coarse cell lying within that (max-norm) distance
-    of an occupied cell at any height of the window; radius 0 is the occupancy itself."""
-    coarse_cells: int = field(default=5, metadata={"min": 1})
-    """``clearance``: map cells per coarse cell along x and y (5 × 0.1 m: a 20 × 20 grid over the 10 m window)."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +90,6 @@ class MapEncoder(nn.Module):
         self.conv1 = nn.Conv3d(c0, c1, 3, stride=2, padding=1)
         self.conv2 = nn.Conv3d(c1, c2, 3, stride=2, padding=1)
         self.fc = nn.Linear(c2 * math.prod(self.grid2), cfg.latent_dim)
-        self.latent_dim = cfg.latent_dim
 
     def forward(self, o_map: torch.Tensor) -> torch.Tensor:
         h = o_map.permute(0, 3, 1, 2).unsqueeze(1)  # (B, 1, Z, X, Y)
@@ -108,47 +97,6 @@ class MapEncoder(nn.Module):
         h = F.relu(self.conv1(h))
         h = F.relu(self.conv2(h))
         return self.fc(h.flatten(1))
-
-
-class ClearanceEncoder(nn.Module):
-    """o_map (B, X, Y, Z) in {0, 1} → (B, R · X/c · Y/c): for each radius r of ``radii_m``, the share of each
-    coarse cell (c × c map cells) within r of an occupied cell at any height, r in the max norm (a max-pool). A
-    quantized distance field around the vehicle in the map's own axes; fixed, no trained weights (the radii in
-    cells are a buffer, so that a latent cache tells two configs apart)."""
-
-    def __init__(self, cfg: AEConfig, obs_shape: tuple[int, int, int], res_m: float):
-        super().__init__()
-        x, y, _ = obs_shape
-        c = cfg.coarse_cells
-        if x % c or y % c:
-            raise ValueError(f"obs_shape {obs_shape} is not divisible by coarse_cells {c}")
-        if not cfg.radii_m:
-            raise ValueError("ae.radii_m: at least one radius")
-        self.coarse = c
-        self.radii = tuple(round(r / res_m) for r in cfg.radii_m)
-        self.register_buffer("radii_cells", torch.tensor(self.radii))
-        self.latent_dim = len(cfg.radii_m) * (x // c) * (y // c)
-
-    def forward(self, o_map: torch.Tensor) -> torch.Tensor:
-        occ = o_map.amax(dim=3)[:, None]  # (B, 1, X, Y): occupied at any height
-        chans = []
-        for r in self.radii:
-            near = occ if r == 0 else (_box_sum(occ, r) > 0.5).to(occ.dtype)
-            chans.append(F.avg_pool2d(near, self.coarse))
-        return torch.cat(chans, dim=1).flatten(1)
-
-
-def _box_sum(x: torch.Tensor, r: int) -> torch.Tensor:
-    """(B, 1, X, Y): the sum of ``x`` over the (2r+1)² square about each cell (zero outside), from an integral
-    image: the same as a max-pool's "any within r" for 0/1 cells, at a few operations a cell whatever r."""
-    w = 2 * r + 1
-    s = F.pad(x, (r + 1, r, r + 1, r)).cumsum(-2).cumsum(-1)
-    return s[..., w:, w:] - s[..., :-w, w:] - s[..., w:, :-w] + s[..., :-w, :-w]
-
-
-def make_encoder(cfg: AEConfig, obs_shape: tuple[int, int, int], res_m: float) -> nn.Module:
-    """The map encoder ``cfg.kind`` names; either has ``latent_dim``."""
-    return ClearanceEncoder(cfg, obs_shape, res_m) if cfg.kind == "clearance" else MapEncoder(cfg, obs_shape)
 
 
 class MapDecoder(nn.Module):

@@ -125,7 +125,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
     picks = rng.choice(data.n_steps, size=min(16, data.n_steps), replace=False)
     samples = [(data.maps(np.array([i])), dt_example(data, latents, norm, int(i), k)) for i in picks]
     checks = {"random": parity(enc, model, enc_path, dt_path,
-                               random_samples(data.obs_shape, k, enc.latent_dim, 8, cfg.seed)),
+                               random_samples(data.obs_shape, k, cfg.ae.latent_dim, 8, cfg.seed)),
               "dataset": parity(enc, model, enc_path, dt_path, samples)}
     rtg_user = data.rtg_raw[tr] / norm.rtg_scale
     rtg_range = [round(float(rtg_user.min()), 4), round(float(rtg_user.max()), 4)]
@@ -141,7 +141,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
         "files": {"encoder": enc_path.name, "dt": dt_path.name},
         "onnx_sha256": {"encoder": sha256_of(enc_path), "dt": sha256_of(dt_path)},
         "obs_shape": list(data.obs_shape), "map_res_m": float(training.get("map_res_m", 0.1)),
-        "latent_dim": enc.latent_dim, "context_len": k, "target_dim": cfg.dt.target_dim,
+        "latent_dim": cfg.ae.latent_dim, "context_len": k, "target_dim": cfg.dt.target_dim,
         "action_dim": cfg.dt.action_dim, "action_modes": modes,
         "action_norm": {"horizon_s": norm.horizon_s, "length_m": norm.action_length_m,
                         "scale": norm.action_scale.tolist(), "layout": "a3,a4,a5 for x, then y, then z"},
@@ -160,21 +160,20 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
     (out / CARD_FILE).write_text(json.dumps(card, indent=1))
     # Weights only (no optimizer state): the torch side of `flightstack bench planner` and of parity checks.
     torch.save({"encoder": enc.state_dict(), "dt": model.state_dict(), "ae": to_dict(cfg.ae),
-                "dt_config": to_dict(cfg.dt), "obs_shape": list(data.obs_shape),
-                "map_res_m": training.get("map_res_m", 0.1)}, out / TORCH_WEIGHTS)
+                "dt_config": to_dict(cfg.dt), "obs_shape": list(data.obs_shape)}, out / TORCH_WEIGHTS)
     return card
 
 
-def load_torch_model(model_dir: Path) -> tuple[torch.nn.Module, DecisionTransformer]:
+def load_torch_model(model_dir: Path) -> tuple[MapEncoder, DecisionTransformer]:
     """The torch twins of a model directory's ONNX graphs (eval mode)."""
     from core.config import from_dict
-    from learning.dt_model import AEConfig, DTConfig, make_encoder
+    from learning.dt_model import AEConfig, DTConfig
 
     w = torch.load(Path(model_dir) / TORCH_WEIGHTS, weights_only=False)
     ae_cfg, dt_cfg = from_dict(AEConfig, w["ae"]), from_dict(DTConfig, w["dt_config"])
-    enc = make_encoder(ae_cfg, tuple(w["obs_shape"]), float(w.get("map_res_m", 0.1)))
+    enc = MapEncoder(ae_cfg, tuple(w["obs_shape"]))
     enc.load_state_dict(w["encoder"])
-    model = DecisionTransformer(dt_cfg, enc.latent_dim)
+    model = DecisionTransformer(dt_cfg, ae_cfg.latent_dim)
     model.load_state_dict(w["dt"])
     return enc.eval(), model.eval()
 

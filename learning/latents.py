@@ -34,7 +34,7 @@ def encode_all(enc: MapEncoder, data: StepData, mats: np.ndarray | None = None, 
     (default: the identity only)."""
     mats = symmetries()[:1] if mats is None else mats
     idx = np.arange(data.n_steps) if idx is None else np.asarray(idx)
-    out = np.empty((len(mats), len(idx), enc.latent_dim), np.float32)
+    out = np.empty((len(mats), len(idx), enc.fc.out_features), np.float32)
     starts = range(0, len(idx), batch)
     for a in tqdm(starts, desc="latents", unit="batch", disable=not progress, file=sys.stderr):
         rows = slice(a, min(a + batch, len(idx)))
@@ -126,7 +126,7 @@ def encode_cached(enc: MapEncoder, data: StepData, mats: np.ndarray, cache_root:
                                                                  "encoded": data.n_steps}
     cache = LatentCache(cache_root, encoder_key(enc, mats))
     keys = map_keys(data.maps_bits)
-    out = np.empty((len(mats), data.n_steps, enc.latent_dim), np.float32)
+    out = np.empty((len(mats), data.n_steps, enc.fc.out_features), np.float32)
     found = cache.lookup(keys, out)
     missing = np.flatnonzero(~found)
     _, first, inverse = np.unique(keys[missing], axis=0, return_index=True, return_inverse=True)

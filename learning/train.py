@@ -21,7 +21,7 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
-from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder, make_encoder
+from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from learning.dt_objective import chosen_action, dt_loss, init_dt_from
 from learning.latents import encode_cached
 from learning.onpolicy_data import OnPolicyTrainConfig
@@ -196,7 +196,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label; from
     ``init``'s weights if given (:func:`init_dt_from`)."""
     torch.manual_seed(cfg.seed)
-    model = DecisionTransformer(cfg.dt, latents.shape[-1])
+    model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
     if init is not None:
         init_dt_from(model, init, cfg.seed)
     tc = cfg.dt_train
@@ -293,7 +293,7 @@ def _source_model(init_from: Path, cfg: TrainConfig) -> tuple[MapEncoder, Decisi
                                                                   ModelCard]:
     """The model to start from (``--init-from``): its frozen encoder, its DT, its normalization and its card,
     checked against this run's config."""
-    from core.config import from_dict, to_dict
+    from core.config import to_dict
     from learning.export import load_torch_model
     from planner.dt.card import load_card
     from planner.dt.policy import normalization_from_card
@@ -304,8 +304,6 @@ def _source_model(init_from: Path, cfg: TrainConfig) -> tuple[MapEncoder, Decisi
     if card["n_step"] != want_n:
         raise ValueError(f"--init-from {init_from}: trained with n_step {card['n_step']}, this config has {want_n}")
     src_ae = card.data.get("train_config", {}).get("ae")
-    if src_ae is not None:  # a card written before a setting was added holds its default
-        src_ae = to_dict(from_dict(AEConfig, src_ae))
     if src_ae != to_dict(cfg.ae):
         raise ValueError(f"--init-from {init_from}: its autoencoder config {src_ae} differs from this config's "
                          f"{to_dict(cfg.ae)}")
@@ -337,8 +335,6 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     if init_from is not None:
         enc, init, norm, source = _source_model(Path(init_from), cfg)
         ae_hist = []
-    elif cfg.ae.kind == "clearance":  # a fixed reading of the map: nothing to train in phase 1
-        enc, ae_hist = make_encoder(cfg.ae, data.obs_shape, res_m).eval(), []
     else:
         enc, ae_hist = train_autoencoder(data, tr, va, cfg, ckpt / "ae.pt", progress, mats, res_m)
     t1 = time.perf_counter()
@@ -352,7 +348,7 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     t2 = time.perf_counter()
     if ae_hist:
         plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")
-    elif init_from is not None and (Path(init_from) / "loss_autoencoder.png").exists():  # the encoder's own curve
+    elif (Path(init_from) / "loss_autoencoder.png").exists():  # the encoder's own curve
         shutil.copy(Path(init_from) / "loss_autoencoder.png", out / "loss_autoencoder.png")
     plot_losses(dt_hist, "phase 2: decision transformer (action MSE)", out / "loss_dt.png")
     rtg_user = data.rtg_raw[tr] / cfg.rtg_scale

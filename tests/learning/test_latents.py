@@ -69,27 +69,3 @@ def test_a_shard_left_half_written_is_not_read(tmp_path, maps):
     assert not cache.lookup(keys, out).any()
     _, n = encode_cached(enc, _data(maps), mats, tmp_path)
     assert n["encoded"] == 7
-
-
-def test_the_clearance_encoder_reads_distance_bands_of_the_occupied_cells():
-    from torch.nn import functional as F
-
-    from learning.dt_model import AEConfig, ClearanceEncoder
-
-    cfg = AEConfig(kind="clearance", radii_m=(0.0, 0.2, 0.5), coarse_cells=4)
-    enc = ClearanceEncoder(cfg, (16, 16, 4), 0.1)
-    assert enc.latent_dim == 3 * 4 * 4 and dict(enc.state_dict())["radii_cells"].tolist() == [0, 2, 5]
-    rng = np.random.default_rng(3)
-    o_map = torch.from_numpy((rng.random((3, 16, 16, 4)) < 0.02).astype(np.float32))
-    z = enc(o_map).reshape(3, 3, 4, 4)
-    occ = o_map.amax(dim=3)[:, None]
-    for i, r in enumerate((0, 2, 5)):  # each band: the square max-pool of that radius, averaged per 4 × 4 cell
-        near = F.max_pool2d(occ, 2 * r + 1, stride=1, padding=r) if r else occ
-        torch.testing.assert_close(z[:, i], F.avg_pool2d(near, 4)[:, 0])
-    one = torch.zeros(1, 16, 16, 4)
-    one[0, 0, 0, 3] = 1.0  # a corner cell, at one height only
-    bands = enc(one).reshape(3, 4, 4)
-    assert bands[0].sum() == pytest.approx(1 / 16) and bands[1].sum() == pytest.approx(9 / 16)
-    assert bands[2].sum() == pytest.approx(36 / 16)  # the 6 × 6 cells within 5 of the corner, inside the window
-    with pytest.raises(ValueError, match="coarse_cells"):
-        ClearanceEncoder(AEConfig(kind="clearance", coarse_cells=3), (16, 16, 4), 0.1)

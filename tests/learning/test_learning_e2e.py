@@ -275,26 +275,3 @@ def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_dat
     assert "other settings (on_policy differ)" in capsys.readouterr().err
     assert main([*args[:-5], "--on-policy", str(root / "nothing"), "--no-progress"]) == 2
     assert "--on-policy" in capsys.readouterr().err
-
-
-def test_a_clearance_model_trains_without_phase_one_exports_and_plans(model):
-    from planner.dt.policy import DTPlanner
-
-    root, data, _ = model
-    cfg = root / "train_clearance.yaml"
-    cfg.write_text((root / "train.yaml").read_text().replace("ae: {channels: [4, 8, 8], latent_dim: 16}",
-                                                             "ae: {kind: clearance, radii_m: [0.0, 0.5], "
-                                                             "coarse_cells: 10}"))
-    out = root / "model_clearance"
-    assert main(["train", "--data", str(data), "--out", str(out), "--config", str(cfg), "--no-progress"]) == 0
-    card = load_card(out)
-    assert card["latent_dim"] == 2 * 10 * 10 and card["train_config"]["ae"]["kind"] == "clearance"
-    assert card["training"]["ae_final"] is None and not (out / "loss_autoencoder.png").exists()
-    for kind in ("random", "dataset"):
-        assert card["parity"][kind]["encoder_max_abs_err"] <= 1e-5
-    planner = DTPlanner(out)
-    o_map = np.zeros((100, 100, 10), bool)
-    o_map[50, 55, 4] = True  # one occupied cell 0.5 m east of the vehicle
-    z = planner.encode(o_map).reshape(2, 10, 10)
-    assert z[0].sum() == pytest.approx(1 / 100) and z[0, 5, 5] == pytest.approx(1 / 100)
-    assert z[1].sum() == pytest.approx(11 * 11 / 100)  # within 0.5 m: an 11 × 11 square of cells
