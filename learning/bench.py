@@ -52,6 +52,13 @@ def bench_experts(steps: int = 60, seed: int = 1000) -> dict[str, Any]:
     return out
 
 
+def _forget(planner, o_map: np.ndarray) -> None:
+    """Drop the planner's cached latents of this map (under every symmetry): it is encoded again, as a new map."""
+    key = np.packbits(o_map.astype(bool)).tobytes()
+    for sym in range(8):
+        planner._latents.pop((sym, key), None)
+
+
 def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any]:
     """``dt_step_ms``: the networks of one DT plan step (encoder + DT forward) in onnxruntime on one thread,
     median over the observations of a real flight (D39); ``dt_step_torch_ms``: the same forward in torch (one
@@ -77,17 +84,17 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
     ms, enc_ms, fwd_ms = [], [], []
     for obs in observations[:n]:
         obs = dataclasses.replace(obs)  # a fresh observation: nothing derived from it yet, as onboard
-        planner._last_map = None  # every step is a new camera map onboard: no latent reuse in the figure
+        _forget(planner, obs.o_map)  # every step is a new camera map onboard: no latent reuse in the figure
         t0 = time.perf_counter()
         planner.encode(obs.o_map)
         t1 = time.perf_counter()
-        planner._last_map = None
+        _forget(planner, obs.o_map)
         result = planner.plan(obs)
         if result.trajectory is not None:
             gate.check(result.trajectory, obs)
         t2 = time.perf_counter()
         if len(planner._ctx):
-            planner._predict()  # the DT forward of the context that step left
+            planner._predict(planner._context(0))  # the DT forward of the context that step left
         ms.append((t2 - t1) * 1e3)
         enc_ms.append((t1 - t0) * 1e3)
         fwd_ms.append((t1 - t0 + time.perf_counter() - t2) * 1e3)
@@ -103,8 +110,8 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
             planner.plan(obs)
         planner.cfg = dataclasses.replace(normal, repair_clearance_m=normal.repair_clearance_m + 0.5)
         planner.check = strict
-        planner._last_map = None
-        planner._sym_latents.clear()  # a new map each step onboard, as above
+        for cached in [c for c in planner._latents if c[0] != 0]:  # the copies' latents: none kept from before
+            del planner._latents[cached]
         t0 = time.perf_counter()
         withheld = planner.plan(dataclasses.replace(observations[i]))
         withheld_ms.append((time.perf_counter() - t0) * 1e3)

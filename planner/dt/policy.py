@@ -1,14 +1,15 @@
 """The onboard DT planner: onnxruntime only (no torch), driven entirely by the model card.
 
-Each 2 Hz step encodes the new map once (the context keeps latents, never maps), appends (RTG, latent, target)
-to the K-step context, runs the DT and turns the predicted a3..a5 into a quintic from the observation's reference
+Each 2 Hz step encodes the new map once, appends (RTG, map, target) to the K-step context (maps bit-packed, their
+latents cached), runs the DT and turns the predicted a3..a5 into a quintic from the observation's reference
 state. The RTG can change at any step (an RC knob, a QGC parameter, a mid-flight switch); values outside the
 training range are clamped, with one warning per new out-of-range request. A non-finite output gives no plan,
 so the fallback takes over.
 
-The runtime is handed the safety gate's check (``check``) and asks it of every plan it considers; where the DT's
-plan is withheld it tries its retries and repair (``DTRuntimeConfig``). Every result says which of them gave the
-plan (``PlanResult``).
+A several-mode model offers one plan per hypothesis, ranked by its own score: the most likely that passes the
+safety gate's check flies, and is the model's own plan. The runtime is handed that check (``check``) and asks it
+of every plan it considers; where every one of the DT's plans is withheld it tries its retries and repair
+(``DTRuntimeConfig``). Every result says which of them gave the plan (``PlanResult``).
 """
 
 from __future__ import annotations
@@ -64,6 +65,10 @@ def _passes(traj: Trajectory, obs: Observation) -> None:
     return None
 
 
+MODE_MIN_PROB = 0.05
+"""A several-mode model's hypotheses the model itself gives less probability than this are not flown: a mode
+trained on few labels answers anything (D32)."""
+
 RETRIED = ("too_fast", "vertical", "unseen", "unsafe")
 """The gate's reasons the retries and the repair answer (a non-finite answer is not retried)."""
 
@@ -78,9 +83,8 @@ class DTPlanner:
         self.cfg = cfg or DTRuntimeConfig()
         self.check = check or _passes
         self.card = load_card(model_dir)
-        if int(self.card.data.get("action_modes", 1)) != 1 or self.card.data.get("context_actions", False):
-            raise CardError(f"{self.card.root}: a several-mode or past-action model; this runtime flies one-mode "
-                            "models fed no past actions")
+        if self.card.data.get("context_actions", False):
+            raise CardError(f"{self.card.root}: a past-action model; this runtime feeds the DT no past actions")
         self.knob = self.card.rtg_knob
         self.norm = normalization_from_card(self.card)
         self.k = int(self.card["context_len"])
@@ -88,6 +92,7 @@ class DTPlanner:
         self._enc = _session(self.card.path("encoder"), self.cfg.threads)
         self._dt = _session(self.card.path("dt"), self.cfg.threads)
         self._obs_shape = tuple(self.card["obs_shape"])
+        self._mats = symmetries()
         # A model trained on level flight (every expert holds altitude) saw z ≡ 0 in its target vector and its
         # actions: both normalizers sit at their 1e-3 floor. Fed a 1 cm drift, it would see a value 10 sigma out
         # of its data, and its z output is no control at all, so drift would persist. Such a model plans the
@@ -117,38 +122,51 @@ class DTPlanner:
 
     # -- Planner protocol --------------------------------------------------------------------------------------
     def reset(self, goal_ned_m: np.ndarray) -> None:
-        self._ctx: deque[tuple[float, np.ndarray, np.ndarray, bytes, np.ndarray]] = deque(maxlen=self.k)
-        """Per step: the DT inputs (RTG, latent, normalized target), then the bit-packed map and the raw target
-        vector, from which the symmetric retries build their copies."""
-        self._sym_latents: dict[tuple[int, bytes], np.ndarray] = {}
+        self._ctx: deque[tuple[float, bytes, np.ndarray]] = deque(maxlen=self.k)
+        """Per step: the normalized RTG, the bit-packed map and the raw target vector; the window is turned into
+        the symmetry it is asked under (:meth:`_context`) when the DT is asked."""
+        self._latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
-        self._last_latent: np.ndarray | None = None
+        self.last_mode = 0
+        """Which of the model's hypotheses, by its rank (0: its most likely), gave the last plan that passed."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
-        """Latent of a map; an unchanged map (hovering, a stale camera) reuses the last latent."""
+        """Latent of a map; a map seen before (hovering, a stale camera) reuses its latent."""
         if o_map.shape != self._obs_shape:
             raise ValueError(f"o_map has shape {o_map.shape}, the model expects {self._obs_shape}")
         key = np.packbits(o_map.astype(bool)).tobytes()
-        if key != self._last_map:
-            x = o_map.astype(np.float32)[None]
-            self._last_latent = self._enc.run(None, {"o_map": x})[0][0]
-            self._last_map = key
-        return self._last_latent
+        self._last_map = key
+        return self._latent(0, key, o_map)
+
+    def _latent(self, sym: int, key: bytes, grid: np.ndarray | None = None) -> np.ndarray:
+        hit = self._latents.get((sym, key))
+        if hit is None:
+            if grid is None:
+                n_cells = int(np.prod(self._obs_shape))
+                grid = np.unpackbits(np.frombuffer(key, np.uint8), count=n_cells).reshape(self._obs_shape)
+            x = grid.astype(np.float32)[None]
+            if sym:
+                x = transform_maps(x, self._mats[sym])
+            if len(self._latents) >= 9 * self.k:  # every symmetry of a whole context, bounded
+                self._latents.clear()
+            hit = self._latents[(sym, key)] = self._enc.run(None, {"o_map": x})[0][0]
+        return hit
 
     def plan(self, obs: Observation) -> PlanResult:
         t0 = time.perf_counter()
-        latent = self.encode(obs.o_map)
-        t1 = time.perf_counter()
-        if self.cfg.check_struck:  # the map the plans are judged on, not the model's
+        self.last_mode = 0
+        o_map = obs.o_map  # the model's map; the plans are judged on the struck one
+        if self.cfg.check_struck:
             obs = with_struck(obs)
         obs, guided = self._guided(obs)
         raw = np.array(obs.o_target, dtype=float)
         if self.planar:
             raw[2::3] = 0.0  # as in its data
-        target = self.norm.target_in(raw)
-        self._ctx.append((float(self.norm.rtg_in(self.rtg)), latent, target, self._last_map, raw))
+        t1 = time.perf_counter()
+        self.encode(o_map)
+        timings = {"encoder": (time.perf_counter() - t1) * 1e3}
+        self._ctx.append((float(self.norm.rtg_in(self.rtg)), self._last_map, raw))
         traj, reject = self._ask(obs)
-        timings = {"encoder": (t1 - t0) * 1e3}
 
         def result(plan: Trajectory | None, source: str = "plan", reasons: tuple[str, ...] = (),
                    withheld: Trajectory | None = None) -> PlanResult:
@@ -217,39 +235,46 @@ class DTPlanner:
                           lambda tail: self._trajectory(tail.ravel(), obs), lambda t: self.check(t, obs) is None)
 
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
-        """The DT's answer to the context as it stands, checked: (plan, None) if it may fly, (plan, why not),
-        or (None, 'non_finite')."""
-        pred = self._predict()
-        if pred is None:
+        """The DT's answer to the context as it stands, checked: (its most likely plan that may fly, None), else
+        (its most likely plan, why not), or (None, 'non_finite')."""
+        plans = self._answers(obs, 0)
+        if plans is None:
             return None, "non_finite"
-        traj = self._trajectory(self.norm.action_out(pred), obs)
-        return traj, self.check(traj, obs)
+        first = None
+        for rank, traj in enumerate(plans):
+            reject = self.check(traj, obs)
+            if reject is None:
+                self.last_mode = rank
+                return traj, None
+            first = first or (traj, reject)
+        return first
+
+    def _answers(self, obs: Observation, sym: int) -> list[Trajectory] | None:
+        """The DT's plans for the context seen under symmetry ``sym``: one per hypothesis (mode), most likely
+        first; None if the answer is not finite."""
+        modes = self._predict(self._context(sym))
+        return None if modes is None else [self._trajectory(self._action_back(m, sym), obs) for m in modes]
+
+    def _context(self, sym: int) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """The DT's inputs (RTG, latent, normalized target) of each context step, seen under symmetry ``sym``."""
+        m = self._mats[sym]
+        turned = (lambda raw: transform_xy(raw[None], m[None])[0]) if sym else (lambda raw: raw)
+        return [(r, self._latent(sym, key), self.norm.target_in(turned(raw))) for r, key, raw in self._ctx]
+
+    def _action_back(self, pred: np.ndarray, sym: int) -> np.ndarray:
+        """The raw action (9,) of a network answer given under symmetry ``sym``, turned back."""
+        action = self.norm.action_out(pred)
+        return transform_actions(action[None], self._mats[sym].T[None])[0] if sym else action
 
     def _symmetric_retry(self, obs: Observation) -> Trajectory | None:
         """The DT asked under each other plane symmetry (``symmetric_retries``): the passing plan that ends
         nearest the local target, or None."""
         best, best_d = None, np.inf
-        mats = symmetries()
-        n_cells = int(np.prod(self._obs_shape))
-        for i in range(1, len(mats)):
-            m = mats[i]
-            ctx = []
-            for r, _z, _t, key, raw in self._ctx:
-                if (i, key) not in self._sym_latents:
-                    grid = np.unpackbits(np.frombuffer(key, np.uint8), count=n_cells).reshape(self._obs_shape)
-                    x = transform_maps(grid[None].astype(np.float32), m)
-                    if len(self._sym_latents) >= 8 * self.k:
-                        self._sym_latents.clear()
-                    self._sym_latents[(i, key)] = self._enc.run(None, {"o_map": x})[0][0]
-                ctx.append((r, self._sym_latents[(i, key)], self.norm.target_in(transform_xy(raw[None], m[None])[0])))
-            pred = self._predict(ctx)
-            if pred is None:
-                continue
-            traj = self._trajectory(transform_actions(self.norm.action_out(pred)[None], m.T[None])[0], obs)
-            if self.check(traj, obs) is None:
-                d = self._to_target(traj, obs)
-                if d < best_d:
-                    best, best_d = traj, d
+        for i in range(1, len(self._mats)):
+            passing = (t for t in self._answers(obs, i) or () if self.check(t, obs) is None)
+            traj = next(passing, None)  # this copy's most likely passing hypothesis
+            if traj is not None and (d := self._to_target(traj, obs)) < best_d:
+                best, best_d = traj, d
         return best
 
     @staticmethod
@@ -258,18 +283,25 @@ class DTPlanner:
         return float(np.linalg.norm(traj.sample(np.array([obs.stamp_s + traj.duration_s]))[0]
                                     - obs.local_target_ned_m))
 
-    def _predict(self, ctx: list | None = None) -> np.ndarray | None:
-        """The DT's raw network action (9,) for the newest step, or None if it is not finite."""
-        ctx = list(self._ctx) if ctx is None else ctx
+    def _predict(self, ctx: list[tuple[float, np.ndarray, np.ndarray]]) -> np.ndarray | None:
+        """The DT's raw network actions (M, 9) for the newest step of ``ctx`` (:meth:`_context`), most likely
+        first (M = 1 for a one-mode model; a several-mode model's hypotheses under ``MODE_MIN_PROB`` left out), or
+        None if any is not finite."""
         k, n = self.k, len(ctx)
         rtg = np.zeros((1, k, 1), np.float32)
         lat = np.zeros((1, k, len(ctx[0][1])), np.float32)
         tgt = np.zeros((1, k, 12), np.float32)
         act = np.zeros((1, k, 9), np.float32)  # the model is fed no past actions
         mask = np.zeros((1, k), np.float32)
-        for i, (r, z, t, *_) in enumerate(ctx):
+        for i, (r, z, t) in enumerate(ctx):
             j = k - n + i  # left padding: the newest step is always last
             rtg[0, j, 0], lat[0, j], tgt[0, j], mask[0, j] = r, z, t, 1.0
         out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})
-        pred = out[0][0, -1]
-        return pred if np.all(np.isfinite(pred)) else None
+        modes = out[0][0, -1].reshape(-1, out[0].shape[-1])
+        if len(out) > 1:  # several hypotheses: in the order of the model's own score
+            logits = out[1][0, -1].astype(np.float64)
+            p = np.exp(logits - logits.max())
+            p /= p.sum()
+            order = np.argsort(-p, kind="stable")
+            modes = modes[order[(p[order] >= MODE_MIN_PROB) | (np.arange(len(p)) == 0)]]
+        return modes if np.all(np.isfinite(modes)) else None

@@ -67,11 +67,71 @@ def test_several_modes_export_with_parity_and_a_card_that_names_them(modal, tmp_
         load_card(bad)
 
 
-def test_the_runtime_refuses_a_several_mode_model(modal):
-    from planner.dt.policy import DTPlanner
+class _Hypotheses:
+    """An ONNX session stand-in with three hypotheses: 1 m ahead (+x), 1 m to the east (+y), 1 m to the west,
+    with the model's scores ``logits``."""
 
-    with pytest.raises(CardError, match="several-mode"):
-        DTPlanner(modal)
+    def __init__(self, norm, logits):
+        from planner import quintic
+
+        head = quintic.head_from_state(np.zeros(3), np.zeros(3), np.zeros(3))
+        ends = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0))
+        self.actions = np.stack([norm.action_in(quintic.solve_boundary(head, np.asarray(e), np.zeros(3), np.zeros(3),
+                                                                       2.0).reshape(-1)) for e in ends])
+        self.logits = np.asarray(logits, np.float32)
+
+    def run(self, _names, feeds):
+        k = feeds["mask"].shape[1]
+        return [np.broadcast_to(self.actions, (1, k, 3, 9)).astype(np.float32),
+                np.broadcast_to(self.logits, (1, k, 3)).astype(np.float32)]
+
+
+def test_a_several_mode_model_plans_through_its_own_graph(modal):
+    from planner.dt.policy import DTPlanner
+    from planner.observation import ObservationConfig, build_observation
+
+    cfg = ObservationConfig()
+    p = DTPlanner(modal)
+    obs = build_observation(0.0, np.zeros(cfg.shape, np.uint8), np.array([-3.9, -3.9, -1.9]),
+                            np.array([1.0, 1.0, -1.5]), np.zeros(3), np.zeros(3), np.array([20.0, 1.0, -1.5]), cfg)
+    result = p.plan(obs)
+    assert result.trajectory is not None and result.own and p.last_mode == 0  # no check: the most likely flies
+    assert len(p._predict(p._context(0))) in (1, 2, 3)  # the hypotheses the model gives 5 % or more
+
+
+@pytest.mark.parametrize("logits, flown", [
+    ((3.0, 2.0, 0.0), "east"),    # ahead is withheld (the wall): the next most likely passes, as its own plan
+    ((3.0, 0.0, 2.0), "west"),
+    ((3.0, -2.0, 2.0), "west"),   # east (p < 0.05) is never flown
+    ((3.0, -2.0, -2.0), None),    # nothing likely enough passes: withheld, the most likely plan named
+])
+def test_the_most_likely_hypothesis_that_passes_the_gate_flies(modal, logits, flown):
+    from planner.dt.policy import DTPlanner
+    from planner.dt.runtime import DTRuntimeConfig
+    from planner.observation import ObservationConfig, build_observation
+    from safety.gate import Gate
+
+    cfg = ObservationConfig()
+    o_map = np.zeros(cfg.shape, np.uint8)
+    o_map[56:60, :, :] = 1  # a wall across the window 0.65 m north of the vehicle
+    here = np.array([1.05, 1.05, -1.5])
+    obs = build_observation(0.0, o_map, np.array([-3.9, -3.9, -1.9]), here, np.zeros(3), np.zeros(3),
+                            np.array([20.0, 1.0, -1.5]), cfg)
+
+    def _end(plan, obs):
+        return plan.sample(np.array([obs.stamp_s + plan.duration_s]))[0] - obs.pos_ned_m
+
+    off = DTRuntimeConfig(restart_withheld=False, symmetric_retries=False, repair_iters=0, guide_clearance_m=0.0)
+    p = DTPlanner(modal, cfg=off, check=Gate().check)
+    p._dt = _Hypotheses(p.norm, logits)
+    result = p.plan(obs)
+    if flown is None:
+        assert result.trajectory is None and result.reason == "unsafe"
+        np.testing.assert_allclose(_end(result.withheld, obs)[:2], [1.0, 0.0], atol=1e-6)  # the most likely
+        return
+    assert result.own and result.source == "plan" and result.reasons == ()
+    np.testing.assert_allclose(_end(result.trajectory, obs)[:2], [0.0, 1.0 if flown == "east" else -1.0], atol=1e-6)
+    assert p.last_mode == 1
 
 
 @pytest.mark.parametrize("modes", [1, 2])

@@ -82,7 +82,7 @@ def test_the_dt_is_shown_the_guided_target_and_judged_against_it(model):
         p = DTPlanner(out, cfg=DTRuntimeConfig(guide_clearance_m=c))  # no gate: every plan passes
         p.reset(GOAL)
         result = p.plan(obs)
-        shown[c] = (result.guided, np.array(p._ctx[-1][4]))
+        shown[c] = (result.guided, np.array(p._ctx[-1][2]))
     assert shown[0.0][0] is False and np.allclose(shown[0.0][1], obs.o_target)
     guided = guided_target(obs, 0.35)
     assert shown[0.35][0] is True

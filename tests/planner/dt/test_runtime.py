@@ -185,7 +185,8 @@ def test_withheld_plan_is_replaced_by_a_symmetric_copy_that_passes(model):
     assert Gate().check(result.trajectory, obs) is None
     # of the copies that pass (back off, or along the wall either way) the one ending nearest the target
     np.testing.assert_allclose(np.abs(_end(result.trajectory, obs)[:2]), [0.0, 1.0], atol=1e-6)
-    assert len(p._ctx) == 1 and p._ctx[-1][1] is p._last_latent  # the context keeps the DT's own frame
+    assert len(p._ctx) == 1 and p._ctx[-1][1] == p._last_map  # the context keeps the map as flown
+    np.testing.assert_array_equal(p._ctx[-1][2], obs.o_target)
 
 
 def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(model):
@@ -286,3 +287,4 @@ def test_a_dt_flight_logs_each_plan_step_with_how_the_plan_came_about(model):
     assert counts["symmetric"] >= 1 and counts["restart"] >= 1
     assert steps[0]["source"] == "symmetric" and steps[0]["reasons"] == ["unseen"]
     assert next(e["reasons"] for e in steps if e["source"] == "restart") == ["unsafe"]
+
