@@ -16,7 +16,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 from core.config import ConfigError  # noqa: E402
-from flightstack.usage import UsageError, check_out_dir, parse_rtg_switch, parse_rtgs  # noqa: E402
+from flightstack.usage import UsageError, check_out_dir, parse_rtg_switch, parse_rtgs, parse_speeds  # noqa: E402
 
 EXIT_USAGE = 2
 REPO = Path(__file__).resolve().parent.parent
@@ -97,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dt_flags(ev, "A,B,...", "with dt: comma-separated RTG values, one DT row each "
                                  "(default: the model card's default)",
                   f"with dt: {SWITCH_HELP}, e.g. 15:9.5:16.5 (one DT row; adds plots/rtg-switch-*.png)")
+    ev.add_argument("--straight-speeds", default=None, metavar="A,B,...",
+                    help="with straight: one row per cruise speed (m/s) instead of the configured one")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     from flightstack import config_cmd, recording_cmds, sim_cmds, vehicle_cmd
@@ -274,8 +276,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     pcfg = load_planners_config(args.planners_config)
     out = Path(args.out)
     check_out_dir(out)
+    speeds = () if args.straight_speeds is None else parse_speeds(args.straight_speeds)
+    if speeds and "straight" not in planners:
+        raise UsageError("--straight-speeds: only applies to the straight baseline (add straight to --planners)")
     results = run_eval(planners, suites, args.episodes, args.seed, out, args.workers, args.sensing, sim, pcfg,
-                       command=_command(args), progress=not args.no_progress, dt=dt)
+                       command=_command(args), progress=not args.no_progress, dt=dt, straight_speeds=speeds)
     print((out / "table.md").read_text())
     for name, path in (("results", "results.json"), ("table", "table.md"), ("episodes", "episodes"),
                        ("plots", "plots")):

@@ -3,6 +3,7 @@ command."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -79,6 +80,23 @@ def parse_rtgs(text: str, flag: str = "--rtg", min_count: int = 1, max_count: in
     if max_count is not None and len(values) > max_count:
         raise _rtg_error(flag, text, "takes one value here" if max_count == 1 else f"takes at most {max_count}",
                          form)
+    return values
+
+
+def parse_speeds(text: str, flag: str = "--straight-speeds") -> tuple[float, ...]:
+    """``--straight-speeds A,B,...``: distinct cruise speeds in m/s, each within the baseline's range."""
+    from planner.straight import StraightConfig
+
+    meta = next(f.metadata for f in dataclasses.fields(StraightConfig) if f.name == "speed_m_s")
+    try:
+        values = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        raise UsageError(f"{flag} {text!r}: comma-separated speeds in m/s, e.g. 0.6,0.8,1.0,1.2") from None
+    bad = next((v for v in values if not meta["min"] <= v <= meta["max"]), None)
+    if bad is not None:
+        raise UsageError(f"{flag}: {bad:g} m/s is outside the baseline's range [{meta['min']:g}, {meta['max']:g}]")
+    if len(set(values)) != len(values):
+        raise UsageError(f"{flag} {text!r}: a speed is given twice")
     return values
 
 

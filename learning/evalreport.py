@@ -22,6 +22,8 @@ _SAFETY = {"grid": ("dtw_error_m", "Safety (DTW Error, m)"), "random": ("obs_cou
 def display_name(planner: str) -> str:
     if planner.startswith("dt@"):
         return f"DT (RTG = {planner[3:]})"
+    if planner.startswith("straight@"):
+        return f"Straight ({planner.split('@')[1]} m/s)"
     return DISPLAY.get(planner, planner)
 
 

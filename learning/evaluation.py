@@ -11,7 +11,7 @@ import os
 import sys
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -50,10 +50,14 @@ class EvalJob:
     model_dir: str | None = None
     rtg_switch: tuple[float, float] | None = None
     """(time after start s, new RTG) for the mid-flight switch."""
+    speed_m_s: float | None = None
+    """The ``straight`` baseline's cruise speed for this row (None: the planners config's)."""
 
     @property
     def label(self) -> str:
-        """Row name: the planner, or ``dt@RTG`` (``dt@A>B@Ts`` with a switch)."""
+        """Row name: the planner, ``straight@SPEED`` or ``dt@RTG`` (``dt@A>B@Ts`` with a switch)."""
+        if self.speed_m_s is not None:
+            return f"{self.planner}@{self.speed_m_s:g}"
         if self.rtg is None:
             return self.planner
         label = f"dt@{self.rtg:g}"
@@ -63,11 +67,15 @@ class EvalJob:
 
 
 def episode_name(suite: str, seed: int, label: str) -> str:
+    label = label.replace("straight@", "straight-speed")
     return f"{suite}-{seed}-{label.replace('@', '-rtg').replace('>', '-to')}"
 
 
 def _planner(job: EvalJob, gate: Gate):
-    planner = make_planner(job.planner, job.planners, job.model_dir, job.rtg, gate)
+    pcfg = job.planners
+    if job.speed_m_s is not None:
+        pcfg = replace(pcfg, straight=replace(pcfg.straight, speed_m_s=job.speed_m_s))
+    planner = make_planner(job.planner, pcfg, job.model_dir, job.rtg, gate)
     if job.rtg_switch:
         from planner.dt.rtg_schedule import ScheduledRTG
 
@@ -86,7 +94,8 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     log = fly(world, planner, sensing, job.sim.observation, job.sim.episode, job.sim.dynamics, seed=job.seed,
               gate=gate)
     row = {"planner": job.planner, "label": job.label, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
-           "reference": job.reference, "rtg": job.rtg, "rtg_switch": list(job.rtg_switch) if job.rtg_switch else None}
+           "reference": job.reference, "rtg": job.rtg, "rtg_switch": list(job.rtg_switch) if job.rtg_switch else None,
+           "speed_m_s": job.speed_m_s}
     row.update(metrics.episode_metrics(world, log.t, log.pos, log.outcome, log.plan_ms, log.wall_s))
     # How far the true vehicle strayed from the plan it was flying (the estimate's wander included): the margin
     # the gate must hold beyond the vehicle's radius (docs/decisions.md D59).
@@ -143,7 +152,7 @@ def _default_rtg(model_dir: str | None) -> float:
 
 
 def _jobs(planners: list[str], suites: list[str], episodes: int, seed: int, sensing: str, sim: SimConfig,
-          pcfg: PlannersConfig, out: Path, dt: DTOptions) -> list[EvalJob]:
+          pcfg: PlannersConfig, out: Path, dt: DTOptions, straight_speeds: tuple[float, ...] = ()) -> list[EvalJob]:
     jobs = []
     for suite in suites:
         for i in range(episodes):
@@ -157,6 +166,9 @@ def _jobs(planners: list[str], suites: list[str], episodes: int, seed: int, sens
                     for rtg in dt.rtgs or (_default_rtg(dt.model_dir),):
                         jobs.append(EvalJob(suite, seed + i, p, sensing, sim, pcfg, str(out), rtg=rtg,
                                             model_dir=dt.model_dir, rtg_switch=dt.rtg_switch))
+                elif p == "straight" and straight_speeds:
+                    jobs += [EvalJob(suite, seed + i, p, sensing, sim, pcfg, str(out), speed_m_s=v)
+                             for v in straight_speeds]
                 else:
                     jobs.append(EvalJob(suite, seed + i, p, sensing, sim, pcfg, str(out), reference=p in refs))
     return jobs
@@ -164,11 +176,13 @@ def _jobs(planners: list[str], suites: list[str], episodes: int, seed: int, sens
 
 def run_eval(planners: list[str], suites: list[str], episodes: int, seed: int, out: Path, workers: int,
              sensing: str, sim: SimConfig, pcfg: PlannersConfig, command: str = "",
-             progress: bool = True, dt: DTOptions | None = None) -> dict[str, Any]:
-    """Run the evaluation and write results.json, table.md, episodes/ and plots/ under ``out``."""
+             progress: bool = True, dt: DTOptions | None = None,
+             straight_speeds: tuple[float, ...] = ()) -> dict[str, Any]:
+    """Run the evaluation and write results.json, table.md, episodes/ and plots/ under ``out``;
+    ``straight_speeds``: one ``straight@SPEED`` row per cruise speed instead of the one ``straight`` row."""
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     (out / "plots").mkdir(parents=True, exist_ok=True)
-    jobs = _jobs(planners, suites, episodes, seed, sensing, sim, pcfg, out, dt or DTOptions())
+    jobs = _jobs(planners, suites, episodes, seed, sensing, sim, pcfg, out, dt or DTOptions(), straight_speeds)
     rows: list[dict[str, Any]] = []
     complete = True
     bar = tqdm(total=len(jobs), desc="eval", unit="ep", disable=not progress, file=sys.stderr)
@@ -209,12 +223,14 @@ def run_eval(planners: list[str], suites: list[str], episodes: int, seed: int, o
 
 
 def _row_order(planners: list[str], rows: list[dict[str, Any]]) -> list[str]:
-    """Table rows in the order the planners were asked for, DT rows by ascending RTG."""
-    dt_labels = sorted({r["label"] for r in rows if r["planner"] == "dt"},
-                       key=lambda lab: next(r["rtg"] or 0.0 for r in rows if r["label"] == lab))
+    """Table rows in the order the planners were asked for, DT rows by ascending RTG, straight rows by speed."""
+    def labels(planner: str, key: str) -> list[str]:
+        return sorted({r["label"] for r in rows if r["planner"] == planner},
+                      key=lambda lab: next(r.get(key) or 0.0 for r in rows if r["label"] == lab))
+
     order: list[str] = []
     for p in planners:
-        order += dt_labels if p == "dt" else [p]
+        order += labels(p, "rtg") if p == "dt" else labels(p, "speed_m_s") if p == "straight" else [p]
     return order
 
 

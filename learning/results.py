@@ -16,12 +16,21 @@ from typing import Any
 
 from scipy.stats import spearmanr
 
+from core.config import to_dict
 from learning.evalreport import display_name, render_table
 from learning.evaluation import DTOptions, run_eval
+from learning.frontier import frontier_claim, plot_frontier
 from learning.planners import BASELINE_NAMES, EXPERT_NAMES, PlannersConfig
 from learning.settings import SimConfig
+from planner.straight import StraightConfig
 
 HELD_OUT_SEED = 900_000
+RHO_TIME, RHO_CLEARANCE = -0.9, -0.7
+"""The RTG must order the flights: Spearman over the RTGs at most these."""
+MIN_GOALS, MIN_OWN = 0.95, 0.90
+"""At every RTG: the share of goals reached, and of plan steps the model's own plan flies (worst suite)."""
+STRAIGHT_SPEEDS = (0.6, 0.8, 1.0, 1.2)
+"""The baseline's cruise speeds on the frontier (camera sensing)."""
 
 
 def _dt_rows(results: dict[str, Any], suite: str) -> list[tuple[float, dict[str, Any]]]:
@@ -66,24 +75,28 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
         rho_t = _spearman(*_pairs(rtgs, [v["flight_time_s"] for _, v in rows]))
         rho_c = _spearman(*_pairs(rtgs, [v["mean_clearance_m"] for _, v in rows]))
         rho_ct = _spearman(*_pairs(rtgs, [v.get("mean_clearance_time_m") for _, v in rows]))
-        claims.append({"claim": f"{suite}: over {len(rows)} RTG values flight time and mean clearance (per metre of "
-                                "path) fall as RTG rises (Spearman < 0)",
+        claims.append({"claim": f"{suite}: over {len(rows)} RTG values Spearman(RTG, flight time) ≤ {RHO_TIME} and "
+                                f"Spearman(RTG, mean clearance per metre of path) ≤ {RHO_CLEARANCE}",
                        "measured": f"Spearman(RTG, flight time) = {rho_t}, Spearman(RTG, mean clearance) = {rho_c} "
                                    f"(per second of flight: {rho_ct})",
-                       "holds": len(rows) >= 5 and rho_t is not None and rho_c is not None and rho_t < 0
-                       and rho_c < 0})
-    collisions = {}
-    for lab, per in s.items():
-        if lab.startswith("dt@"):
-            n = sum(v["episodes"] for v in per.values())
-            c = sum(v["collisions"] for v in per.values())
-            collisions[lab] = (c, n)
-    if collisions:
-        worst = max(c / n for c, n in collisions.values())
-        claims.append({"claim": "collision rate ≤ 2.5 % at every RTG",
-                       "measured": ", ".join(f"RTG {lab[3:]}: {c}/{n}" for lab, (c, n) in sorted(
-                           collisions.items(), key=lambda kv: float(kv[0][3:]))),
-                       "holds": worst <= 0.025})
+                       "holds": len(rows) >= 5 and rho_t is not None and rho_c is not None and rho_t <= RHO_TIME
+                       and rho_c <= RHO_CLEARANCE})
+        frontier = frontier_claim(s, suite)
+        if frontier is not None:
+            claims.append(frontier)
+    per_rtg = sorted(((float(lab[3:]), per) for lab, per in s.items() if lab.startswith("dt@")), key=lambda r: r[0])
+    if per_rtg:
+        def total(per: dict[str, Any], key: str) -> int:
+            return sum(v[key] for v in per.values())
+
+        ok = [(r, total(per, "successes"), total(per, "collisions"), total(per, "episodes")) for r, per in per_rtg]
+        claims.append({"claim": f"at every RTG ≥ {100 * MIN_GOALS:.0f} % goals and no collision",
+                       "measured": ", ".join(f"RTG {r:g}: {g}/{n} goals, {c} collisions" for r, g, c, n in ok),
+                       "holds": all(g >= MIN_GOALS * n and c == 0 for _, g, c, n in ok)})
+        own = [(r, [v["own_frac_all"] for v in per.values() if "own_frac_all" in v]) for r, per in per_rtg]
+        claims.append({"claim": f"at every RTG the model's own plan flies ≥ {100 * MIN_OWN:.0f} % of plan steps",
+                       "measured": ", ".join(f"RTG {r:g}: {100 * min(f):.0f} %" for r, f in own if f),
+                       "holds": all(f and min(f) >= MIN_OWN for _, f in own)})
     return claims
 
 
@@ -164,7 +177,9 @@ def readme_block(evaluation: dict[str, Any], command: str) -> list[str]:
     model's ``evaluation.json``: the knob's ends, every expert, the baseline."""
     summary = evaluation["summary"]["camera"]
     dts = sorted((lab for lab in summary if lab.startswith("dt@")), key=lambda lab: float(lab[3:]))
-    rows = [dts[0], dts[-1], *[n for n in (*EXPERT_NAMES, *BASELINE_NAMES) if n in summary]] if dts else []
+    # the baseline at its configured speed (one row of the frontier's speeds)
+    base = [n for b in BASELINE_NAMES for n in (b, f"{b}@{StraightConfig().speed_m_s:g}") if n in summary]
+    rows = [dts[0], dts[-1], *[n for n in EXPERT_NAMES if n in summary], *base] if dts else []
 
     def cell(v: dict[str, Any] | None, key: str, digits: int = 2) -> str:
         return "—" if v is None or v.get(key) is None else f"{v[key]:.{digits}f}"
@@ -207,7 +222,9 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
 
     planners = ["dt", *EXPERT_NAMES, *BASELINE_NAMES]
     dt = DTOptions(rtgs, str(model_dir))
-    order = [f"dt@{r:g}" for r in rtgs] + list(EXPERT_NAMES) + list(BASELINE_NAMES)
+    order = [f"dt@{r:g}" for r in rtgs] + list(EXPERT_NAMES)
+    order_cam = order + [f"straight@{v:g}" for v in STRAIGHT_SPEEDS]
+    order += list(BASELINE_NAMES)
     t0 = time.perf_counter()
     cmd = (f"flightstack eval --planners {','.join(planners)} --rtg {','.join(f'{r:g}' for r in rtgs)} "
            f"--suite both --episodes {episodes} --seed {HELD_OUT_SEED} --model {_rel(model_dir)}")
@@ -216,10 +233,13 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         pc += f" --dynamics {dynamics}"
     cmd += pc
     res = {}
-    for sensing in ("camera", "oracle"):
+    speeds = f" --straight-speeds {','.join(f'{v:g}' for v in STRAIGHT_SPEEDS)}"
+    for sensing in ("camera", "oracle"):  # the frontier's straight speeds with the drone's own view
+        frontier = sensing == "camera"
         res[sensing] = run_eval(planners, ["grid", "random"], episodes, HELD_OUT_SEED, runs / sensing, workers,
-                                sensing, sim, pcfg, command=f"{cmd} --sensing {sensing} --out {runs / sensing}",
-                                dt=dt)
+                                sensing, sim, pcfg, command=f"{cmd}{speeds if frontier else ''} --sensing {sensing} "
+                                                        f"--out {runs / sensing}",
+                                dt=dt, straight_speeds=STRAIGHT_SPEEDS if frontier else ())
     t_sw, r0, r1 = switch
     res["switch"] = run_eval(["dt"], ["grid", "random"], 1, HELD_OUT_SEED, runs / "switch", workers, "camera", sim,
                              pcfg, dt=DTOptions((r0,), str(model_dir), (t_sw, r1)))
@@ -233,6 +253,8 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
     for name in ("loss_autoencoder.png", "loss_dt.png"):
         if (model_dir / name).exists():
             shutil.copy(model_dir / name, fig_dir / name)
+    frontiers = [f"frontier-{suite}.png" for suite in ("grid", "random")
+                 if plot_frontier(res["camera"]["summary"], suite, EXPERT_NAMES, fig_dir / f"frontier-{suite}.png")]
     card = json.loads((model_dir / "card.json").read_text())
     report_cmd = (f"flightstack results --model {_rel(model_dir)} --episodes {episodes} "
                   f"--rtg {','.join(f'{r:g}' for r in rtgs)} --rtg-switch {t_sw:g}:{r0:g}:{r1:g}{pc} "
@@ -245,16 +267,26 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         f"RTG range seen in training [{card['rtg_range'][0]:g}, {card['rtg_range'][1]:g}] "
         f"({card.get('rtg_units', '')}).", "",
         "Rows `DT (RTG = r)` are one model flown at each RTG; the experts are the training experts at 0.8 m/s; "
-        "`Straight (baseline)` cruises at 0.8 m/s toward the same local target, without a map. Every plan of every "
-        "row passes the same safety gate and fallback.",
+        "`Straight` cruises toward the same local target without a map, at each speed with camera sensing and at "
+        "0.8 m/s (`Straight (baseline)`) with oracle sensing. Every plan of every row passes the same safety gate "
+        "and fallback.",
         "", "## Claims, camera sensing (the drone's own view)", "", *_claims_md(claims["camera"]), "",
         "Mean clearance is the mean distance from the path to an obstacle surface per metre of path (the path "
         "resampled every 0.1 m, as for DTW); the mean over the flight's time samples is beside it. A faster flight "
         "spends about the same seconds in the open start and goal areas and fewer among the obstacles, so its mean "
         "per second can rise with its speed alone, wherever its path goes (D49):", "",
-        *_clearance_md(res["camera"], order), "",
+        *_clearance_md(res["camera"], order_cam), "",
+        "## The trade-off frontier, camera sensing", "",
+        "Each point is one row's mean over its successful flights: the DT at each RTG, the baseline at each cruise "
+        "speed, each expert at 0.8 m/s. A row beyond another flies no slower with no less clearance (random worlds: "
+        "no more obstacles within 0.5 m).", "", *[f"![{n}]({fig_dir.name}/{n})" for n in frontiers], "",
+        "## The runtime flown", "",
+        f"The DT runtime's settings (`{_rel(planners_config) if planners_config else 'config/planners.yaml'}`, "
+        "section `dt`), the safety gate's and the fallback's (`config/sim.yaml`, `episode`):", "",
+        "```json", json.dumps({"dt": to_dict(pcfg.dt), "gate": to_dict(sim.episode.gate),
+                               "fallback": to_dict(sim.episode.fallback)}, indent=1), "```", "",
         "## Camera sensing", "", f"Reproduce: `{res['camera']['command']}`", "",
-        *_table_body(res["camera"], ["grid", "random"], order),
+        *_table_body(res["camera"], ["grid", "random"], order_cam),
         "Over all episodes, failed ones included (progress: share of the start–goal distance closed; time within "
         "0.5 m: share of the flight time the vehicle centre spent within 0.5 m of an obstacle surface). Then the "
         "shares of plan steps by what flew: own plan: the planner's first plan for the observation as sensed, "
@@ -262,7 +294,7 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         "fallback flew; gate refused: of those, the steps where the planner returned a plan and the gate refused it; "
         "restart, symmetric copy, repaired: the DT runtime's retries (D25, D23, D30); guided: the DT was shown a "
         "target turned round a blocked straight way (D35):", "",
-        *_progress_md(res["camera"], order), "",
+        *_progress_md(res["camera"], order_cam), "",
         "## Oracle sensing (ground-truth window), for comparison", "",
         "The ground-truth window fills obstacles solid and shows sides the camera never sees, so it counts several "
         "times the cells of a camera window (D41); a model trained on camera windows reads the same RTG differently "

@@ -68,3 +68,25 @@ def test_summary_means_match_the_episodes(run):
         assert s["near_time_frac_all"] == pytest.approx(e["near_time_frac"])
         if e["success"]:
             assert s["flight_time_s"] == pytest.approx(e["flight_time_s"])
+
+
+def test_straight_speeds_fly_one_baseline_row_per_speed(tmp_path, capsys):
+    out = tmp_path / "s"
+    assert main(["eval", "--planners", "straight", "--straight-speeds", "0.6,1.2", "--suite", "grid", "--episodes",
+                 "1", "--seed", "1000", "--sensing", "oracle", "--out", str(out), "--workers", "2",
+                 "--no-progress"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["summary"]) == {"straight@0.6", "straight@1.2"}  # medial flew only as the DTW reference
+    rows = {e["label"]: e for e in res["episodes"] if e["planner"] == "straight"}
+    assert rows["straight@0.6"]["speed_m_s"] == 0.6 and rows["straight@1.2"]["speed_m_s"] == 1.2
+    top = {lab: np.linalg.norm(np.array(json.loads((out / e["episode_file"]).read_text())["vel"])[:, :2], axis=1).max()
+           for lab, e in rows.items()}
+    assert rows["straight@1.2"]["episode_file"].endswith("straight-speed1.2.json")
+    assert top["straight@0.6"] == pytest.approx(0.6, abs=0.05) and top["straight@1.2"] == pytest.approx(1.2, abs=0.1)
+    table = (out / "table.md").read_text()
+    assert table.index("Straight (0.6 m/s)") < table.index("Straight (1.2 m/s)")
+    capsys.readouterr()
+    assert main(["eval", "--planners", "ego", "--straight-speeds", "0.6", "--out", str(tmp_path / "x")]) == 2
+    assert "add straight to --planners" in capsys.readouterr().err
+    assert main(["eval", "--planners", "straight", "--straight-speeds", "0.6,9", "--out", str(tmp_path / "x")]) == 2
+    assert "9 m/s is outside" in capsys.readouterr().err
