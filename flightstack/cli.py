@@ -99,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                   f"with dt: {SWITCH_HELP}, e.g. 15:9.5:16.5 (one DT row; adds plots/rtg-switch-*.png)")
     ev.add_argument("--straight-speeds", default=None, metavar="A,B,...",
                     help="with straight: one row per cruise speed (m/s) instead of the configured one")
+    ev.add_argument("--resume", action="store_true",
+                    help="read back the episodes --out already holds from the same settings and model, fly the rest")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     from flightstack import config_cmd, recording_cmds, sim_cmds, vehicle_cmd
@@ -162,6 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--dynamics", default=None, metavar="NAME|YAML",
                     help="the vehicle every flight flies: a preset in config/dynamics or a YAML with a dynamics: "
                          "section (default: config/sim.yaml's)")
+    rs.add_argument("--resume", action="store_true",
+                    help="read back the episodes --runs already holds from the same settings and model, fly the rest")
     rs.add_argument("--readme", default=None, metavar="FILE.md",
                     help="also rewrite the shipped-model block of this README from the figures, e.g. README.md")
 
@@ -280,7 +284,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if speeds and "straight" not in planners:
         raise UsageError("--straight-speeds: only applies to the straight baseline (add straight to --planners)")
     results = run_eval(planners, suites, args.episodes, args.seed, out, args.workers, args.sensing, sim, pcfg,
-                       command=_command(args), progress=not args.no_progress, dt=dt, straight_speeds=speeds)
+                       command=_command(args), progress=not args.no_progress, dt=dt, straight_speeds=speeds,
+                       resume=args.resume)
     print((out / "table.md").read_text())
     for name, path in (("results", "results.json"), ("table", "table.md"), ("episodes", "episodes"),
                        ("plots", "plots")):
@@ -380,7 +385,8 @@ def cmd_results(args: argparse.Namespace) -> int:
     if readme is not None and args.dynamics is not None:
         raise UsageError("--readme: the README's figures are the default vehicle's; leave out --dynamics")
     report = build_report(model, rtgs, args.episodes, args.workers, runs, out, _sim_config(args),
-                          load_planners_config(args.planners_config), switch, pc, readme, args.dynamics)
+                          load_planners_config(args.planners_config), switch, pc, readme, args.dynamics,
+                          resume=args.resume)
     for sensing, claims in report["claims"].items():
         for c in claims:
             print(f"[{sensing}] {'PASS' if c['holds'] else 'FAIL'}  {c['claim']}: {c['measured']}")

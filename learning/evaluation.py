@@ -122,10 +122,37 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row["episode_file"] = f"episodes/{name}.json"
     doc = {"planner": job.planner, "suite": job.suite, "seed": job.seed, "sensing": job.sensing,
            "world": spec.to_json(), "config": to_dict(job.sim), "planner_config": to_dict(job.planners),
-           "metrics": row, "events": log.events, "t": log.t, "pos": log.pos, "vel": log.vel, "yaw": log.yaw,
-           "ref": log.ref}
+           "model": _model_id(job), "metrics": row, "events": log.events, "t": log.t, "pos": log.pos, "vel": log.vel,
+           "yaw": log.yaw, "ref": log.ref}
     _write_json(Path(job.out_dir) / row["episode_file"], doc)
     return {**row, "_pos": log.pos, "_t": log.t, "_vel": log.vel}
+
+
+def _model_id(job: EvalJob) -> dict[str, str] | None:
+    """The DT's ONNX digests for a DT episode (None for the others): what a resumed episode must have flown."""
+    if job.planner != "dt":
+        return None
+    from learning.planners import DEFAULT_MODEL
+    from planner.dt.card import load_card
+
+    return dict(load_card(job.model_dir or DEFAULT_MODEL, check_graphs=False)["onnx_sha256"])
+
+
+def flown_row(job: EvalJob) -> dict[str, Any] | None:
+    """The row of this episode from its file in the output directory, if that file was flown with the same
+    world, sensing, row, sim and planner settings and (for the DT) the same model; else None (``--resume``)."""
+    path = Path(job.out_dir) / "episodes" / f"{episode_name(job.suite, job.seed, job.label)}.json"
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    same = lambda a, b: json.loads(json.dumps(a)) == b  # noqa: E731  (tuples are lists in the file)
+    if not (doc.get("sensing") == job.sensing and doc.get("metrics", {}).get("label") == job.label
+            and same(to_dict(job.sim), doc.get("config")) and same(to_dict(job.planners), doc.get("planner_config"))
+            and doc.get("model") == _model_id(job)):
+        return None
+    # a medial flight may have been the DTW reference then and be a row now, or the other way round
+    return {**doc["metrics"], "reference": job.reference, "_pos": doc["pos"], "_t": doc["t"], "_vel": doc["vel"]}
 
 
 def _write_json(path: Path, doc: Any) -> None:
@@ -177,13 +204,22 @@ def _jobs(planners: list[str], suites: list[str], episodes: int, seed: int, sens
 def run_eval(planners: list[str], suites: list[str], episodes: int, seed: int, out: Path, workers: int,
              sensing: str, sim: SimConfig, pcfg: PlannersConfig, command: str = "",
              progress: bool = True, dt: DTOptions | None = None,
-             straight_speeds: tuple[float, ...] = ()) -> dict[str, Any]:
+             straight_speeds: tuple[float, ...] = (), resume: bool = False) -> dict[str, Any]:
     """Run the evaluation and write results.json, table.md, episodes/ and plots/ under ``out``;
-    ``straight_speeds``: one ``straight@SPEED`` row per cruise speed instead of the one ``straight`` row."""
+    ``straight_speeds``: one ``straight@SPEED`` row per cruise speed instead of the one ``straight`` row;
+    ``resume``: an episode whose file ``out`` already holds, flown with the same settings and model, is read back
+    instead of flown again (an interrupted run goes on where it stopped; the code is assumed unchanged)."""
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     (out / "plots").mkdir(parents=True, exist_ok=True)
     jobs = _jobs(planners, suites, episodes, seed, sensing, sim, pcfg, out, dt or DTOptions(), straight_speeds)
     rows: list[dict[str, Any]] = []
+    if resume:
+        found = [(job, flown_row(job)) for job in jobs]
+        rows = [row for _, row in found if row is not None]
+        jobs = [job for job, row in found if row is None]
+        if progress:
+            print(f"eval: {len(rows)} episodes read back from {out / 'episodes'}, {len(jobs)} to fly",
+                  file=sys.stderr)
     complete = True
     bar = tqdm(total=len(jobs), desc="eval", unit="ep", disable=not progress, file=sys.stderr)
     try:
@@ -196,7 +232,7 @@ def run_eval(planners: list[str], suites: list[str], episodes: int, seed: int, o
                 for fut in as_completed([pool.submit(run_job, job) for job in jobs]):
                     rows.append(fut.result())
                     bar.update()
-            rows.sort(key=lambda r: (r["suite"], r["seed"], r["label"]))
+        rows.sort(key=lambda r: (r["suite"], r["seed"], r["label"]))  # however they were flown or read back
     except KeyboardInterrupt:
         complete = False
         print("interrupted: writing results for the episodes flown so far", file=sys.stderr)

@@ -212,12 +212,13 @@ def write_readme_block(readme: Path, block: list[str]) -> None:
 def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, workers: int, runs: Path, out_md: Path,
                  sim: SimConfig, pcfg: PlannersConfig, switch: tuple[float, float, float],
                  planners_config: Path | None = None, readme: Path | None = None,
-                 dynamics: str | None = None) -> dict[str, Any]:
+                 dynamics: str | None = None, resume: bool = False) -> dict[str, Any]:
     """Run everything and write ``out_md`` (figures beside it in ``<stem>/``). Returns the claims.
     ``planners_config``: the YAML ``pcfg`` came from, named in every command the report prints (None: the
     default); ``readme``: a README whose shipped-model block is rewritten from the figures; ``dynamics``: the
     vehicle preset ``sim`` flies, named in every command (None: the sim YAML's own). The figures go to the
-    model's ``evaluation.json``, or ``evaluation-<preset>.json`` for another vehicle."""
+    model's ``evaluation.json``, or ``evaluation-<preset>.json`` for another vehicle. ``resume``: the episodes
+    ``runs`` already holds from the same settings are read back (``run_eval``)."""
     from learning.bench import bench_dt
 
     planners = ["dt", *EXPERT_NAMES, *BASELINE_NAMES]
@@ -239,10 +240,10 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         res[sensing] = run_eval(planners, ["grid", "random"], episodes, HELD_OUT_SEED, runs / sensing, workers,
                                 sensing, sim, pcfg, command=f"{cmd}{speeds if frontier else ''} --sensing {sensing} "
                                                         f"--out {runs / sensing}",
-                                dt=dt, straight_speeds=STRAIGHT_SPEEDS if frontier else ())
+                                dt=dt, straight_speeds=STRAIGHT_SPEEDS if frontier else (), resume=resume)
     t_sw, r0, r1 = switch
     res["switch"] = run_eval(["dt"], ["grid", "random"], 1, HELD_OUT_SEED, runs / "switch", workers, "camera", sim,
-                             pcfg, dt=DTOptions((r0,), str(model_dir), (t_sw, r1)))
+                             pcfg, dt=DTOptions((r0,), str(model_dir), (t_sw, r1)), resume=resume)
     bench = {**bench_dt(str(model_dir), 60), "model": _rel(model_dir)}  # the report names paths from the repo
     wall = time.perf_counter() - t0
     claims = {s: check_claims(res[s]) for s in ("camera", "oracle")}

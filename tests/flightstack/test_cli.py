@@ -93,8 +93,9 @@ def test_results_flies_the_planners_config_it_is_given_and_hands_its_path_to_the
     seen = {}
 
     def fake_report(model, rtgs, episodes, workers, runs, out, sim, pcfg, switch, planners_config=None, readme=None,
-                    dynamics=None):
-        seen.update(pcfg=pcfg, named=planners_config, rtgs=rtgs, switch=switch, sim=sim, dynamics=dynamics)
+                    dynamics=None, resume=False):
+        seen.update(pcfg=pcfg, named=planners_config, rtgs=rtgs, switch=switch, sim=sim, dynamics=dynamics,
+                    resume=resume)
         return {"claims": {}, "wall_s": 0.0, "display": []}
 
     monkeypatch.setattr(results, "build_report", fake_report)
@@ -103,6 +104,7 @@ def test_results_flies_the_planners_config_it_is_given_and_hands_its_path_to_the
     assert seen["pcfg"].dt.repair_iters == 7 and not seen["pcfg"].dt.symmetric_retries and seen["named"] == cfg
     assert main(["results", "--out", str(out), "--runs", str(tmp_path / "r")]) == 0
     assert seen["pcfg"].dt.repair_iters == 4 and seen["named"] is None  # the shipped runtime, named as such
+    assert seen["resume"] is False
     knob = load_card(DEFAULT_MODEL, check_graphs=False).rtg_knob  # the default rows span the card's knob
     assert seen["rtgs"][0] == knob.safe and seen["rtgs"][-1] == knob.efficient and len(seen["rtgs"]) == 6
     assert seen["switch"] == (15.0, knob.safe, knob.efficient)
@@ -219,8 +221,8 @@ def test_help_lists_the_choices_and_every_flag_has_help_text(capsys):
 
 def _fake_report(seen):
     def fake(model, rtgs, episodes, workers, runs, out, sim, pcfg, switch, planners_config=None, readme=None,
-                    dynamics=None):
-        seen.update(rtgs=rtgs, runs=runs, out=out, switch=switch)
+             dynamics=None, resume=False):
+        seen.update(rtgs=rtgs, runs=runs, out=out, switch=switch, resume=resume)
         return {"claims": {}, "wall_s": 0.0, "display": []}
     return fake
 
@@ -239,7 +241,8 @@ def test_results_writes_under_runs_by_default_and_out_can_name_docs(tmp_path, ca
     assert "report: runs/results/report.md" in printed and "runs: runs/results" in printed
     assert main(["results", "--out", "docs/results.md", "--rtg", "16.5,9.5", "--rtg-switch", "10:16.5:9.5"]) == 0
     assert str(seen["out"]) == "docs/results.md" and seen["rtgs"] == (9.5, 16.5)
-    assert seen["switch"] == (10.0, 16.5, 9.5)
+    assert seen["switch"] == (10.0, 16.5, 9.5) and seen["resume"] is False
+    assert main(["results", "--resume"]) == 0 and seen["resume"] is True
     code, err = _run(["results", "--out", "docs/results"], capsys)
     assert code == 2 and "ending in .md" in err[0]
 

@@ -90,3 +90,26 @@ def test_straight_speeds_fly_one_baseline_row_per_speed(tmp_path, capsys):
     assert "add straight to --planners" in capsys.readouterr().err
     assert main(["eval", "--planners", "straight", "--straight-speeds", "0.6,9", "--out", str(tmp_path / "x")]) == 2
     assert "9 m/s is outside" in capsys.readouterr().err
+
+
+def test_resume_reads_back_the_episodes_flown_with_the_same_settings_and_flies_the_rest(tmp_path, monkeypatch):
+    import learning.evaluation as evaluation
+
+    out = tmp_path / "r"
+    base = ["eval", "--planners", "straight", "--suite", "grid", "--episodes", "1", "--seed", "1000", "--sensing",
+            "oracle", "--out", str(out), "--workers", "1", "--no-progress"]
+    assert main([*base, "--straight-speeds", "0.6,1.2"]) == 0
+    first = json.loads((out / "results.json").read_text())
+    flown = []
+    real = evaluation.run_job
+    monkeypatch.setattr(evaluation, "run_job", lambda job: flown.append(job.label) or real(job))
+    assert main([*base, "--straight-speeds", "0.6,1.2", "--resume"]) == 0
+    assert flown == []  # all three (two rows and medial, the DTW reference) read back
+    again = json.loads((out / "results.json").read_text())
+    assert again["summary"] == first["summary"] and again["episodes"] == first["episodes"]
+    assert main([*base, "--straight-speeds", "0.6,1.0", "--resume"]) == 0
+    assert flown == ["straight@1"]  # a new row flies; the others are read back
+    other = tmp_path / "sim.yaml"
+    other.write_text("episode:\n  time_limit_s: 200.0\n")
+    assert main([*base, "--straight-speeds", "0.6", "--resume", "--sim-config", str(other)]) == 0
+    assert sorted(flown[1:]) == ["medial", "straight@0.6"]  # other sim settings: flown again

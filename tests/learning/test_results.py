@@ -109,7 +109,7 @@ def test_the_report_draws_the_frontier_and_names_the_runtime_it_flew(tmp_path, m
     flown = []
 
     def fake_eval(planners, suites, episodes, seed, out, workers, sensing, sim, pcfg, command="", dt=None,
-                  straight_speeds=()):
+                  straight_speeds=(), resume=False):
         flown.append((sensing, straight_speeds))
         s = _summary([1.5, 1.4, 1.3, 1.2, 1.1], [1.0] * 5)["summary"]
         for v in straight_speeds:
