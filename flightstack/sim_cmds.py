@@ -61,7 +61,7 @@ def cmd_fit_dynamics(args: argparse.Namespace) -> int:
 
 def cmd_sim_mavlink(args: argparse.Namespace, dt, sim, command: str, model: str | None) -> int:
     """`flightstack sim`: the onboard application over MAVLink against the simulated PX4 (or ``--vehicle``);
-    ``dt``, ``sim``, ``command`` and ``model`` are the command line's, checked and resolved by flightstack.cli."""
+    ``dt``, ``sim``, ``command`` and ``model`` are the command line's, checked and resolved by flightstack.eval_cmds."""
     import dataclasses
 
     from flightstack.onboard_config import load_onboard_config

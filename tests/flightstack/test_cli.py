@@ -75,7 +75,7 @@ def test_bad_config_file_is_one_line_naming_the_key(tmp_path, capsys):
 def test_suite_takes_the_collect_spelling_too():
     import argparse
 
-    from flightstack.cli import _validate_eval
+    from flightstack.eval_cmds import _validate_eval
 
     ns = argparse.Namespace(planners="medial", suite="grid,random", episodes=1, workers=1, sensing="oracle")
     assert _validate_eval(ns)[1] == ["grid", "random"]
