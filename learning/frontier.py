@@ -16,7 +16,7 @@ SAFETY = {"grid": (("mean_clearance_m", "mean clearance per metre (m), higher is
 """Per suite, the safety measures the frontier is drawn (and judged) against."""
 
 
-def _series(summary: dict[str, Any], suite: str, prefix: str) -> list[tuple[float, str, dict[str, Any]]]:
+def knob_rows(summary: dict[str, Any], suite: str, prefix: str) -> list[tuple[float, str, dict[str, Any]]]:
     """(knob value, label, figures) of the rows ``prefix@value`` in ``suite``, by knob value."""
     rows = [(float(lab.split("@")[1]), lab, per[suite]) for lab, per in summary.items()
             if lab.startswith(prefix + "@") and suite in per]
@@ -38,7 +38,7 @@ def _better_or_equal(dt: dict[str, Any], base: dict[str, Any], suite: str) -> bo
 
 def frontier_claim(summary: dict[str, Any], suite: str) -> dict[str, Any] | None:
     """The claim row: each straight speed with an RTG that dominates it, or none; None without both series."""
-    dts, straights = _series(summary, suite, "dt"), _series(summary, suite, "straight")
+    dts, straights = knob_rows(summary, suite, "dt"), knob_rows(summary, suite, "straight")
     if not dts or not straights:
         return None
     found = []
@@ -65,7 +65,7 @@ def plot_frontier(summary: dict[str, Any], suite: str, experts: tuple[str, ...],
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    dts, straights = _series(summary, suite, "dt"), _series(summary, suite, "straight")
+    dts, straights = knob_rows(summary, suite, "dt"), knob_rows(summary, suite, "straight")
     points = [(e, summary[e][suite]) for e in experts if e in summary and suite in summary[e]]
     if not dts and not straights and not points:
         return False

@@ -19,7 +19,7 @@ from scipy.stats import spearmanr
 from core.config import to_dict
 from learning.evalreport import display_name, render_table
 from learning.evaluation import DTOptions, run_eval
-from learning.frontier import frontier_claim, plot_frontier
+from learning.frontier import frontier_claim, knob_rows, plot_frontier
 from learning.planners import BASELINE_NAMES, EXPERT_NAMES, PlannersConfig
 from learning.settings import SimConfig
 from planner.straight import StraightConfig
@@ -34,9 +34,7 @@ STRAIGHT_SPEEDS = (0.6, 0.8, 1.0, 1.2)
 
 
 def _dt_rows(results: dict[str, Any], suite: str) -> list[tuple[float, dict[str, Any]]]:
-    rows = [(float(lab.split("@")[1]), s[suite]) for lab, s in results["summary"].items()
-            if lab.startswith("dt@") and suite in s]
-    return sorted(rows)
+    return [(rtg, v) for rtg, _, v in knob_rows(results["summary"], suite, "dt")]
 
 
 def _pairs(x: list[float], y: list[float | None]) -> tuple[list[float], list[float]]:
