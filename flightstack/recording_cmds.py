@@ -25,7 +25,8 @@ def add_record_flags(p: argparse.ArgumentParser, by_default: bool) -> None:
 
 def open_recorders(args: argparse.Namespace, rcfg: Any, by_default: bool) -> tuple[Any, ...]:
     """The recorders the flags ask for, started (the application closes them)."""
-    from recorder.writer import Recorder, new_recording_path, rotate
+    from recorder.folder import new_recording_path, rotate
+    from recorder.writer import Recorder
 
     sinks: list[Any] = []
     path = None

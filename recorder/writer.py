@@ -24,7 +24,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import datetime
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -33,12 +32,12 @@ import numpy as np
 from mcap.exceptions import McapError
 from mcap.writer import CompressionType, Writer
 
+from recorder.folder import MB, CountingFile
 from recorder.png16 import encode_png16
 from recorder.topics import DEPTH_TOPIC, STATUS_TOPIC, TOPICS
 
 log = logging.getLogger(__name__)
 
-MB = 1_000_000
 DEPTH_MODES = ("sampled", "full", "off")
 LIBRARY = "flightstack"
 RECORDER_METADATA = "flightstack.recorder"
@@ -91,35 +90,6 @@ class RecorderStats:
     """From start to close (or to now)."""
 
 
-class _CountingFile:
-    """The recording's file for mcap's Writer, counting what was written (the file cap) without a seek."""
-
-    def __init__(self, f: Any) -> None:
-        self._f = f
-        self.bytes = 0
-
-    def write(self, data: bytes) -> int:
-        self._f.write(data)
-        self.bytes += len(data)
-        return len(data)
-
-    def tell(self) -> int:
-        return self.bytes
-
-    def flush(self) -> None:
-        self._f.flush()
-        # without fsync a power cut (a battery thrown off in a crash) loses what the page cache still holds
-        os.fsync(self._f.fileno())
-
-    def close(self) -> None:
-        if self._f.closed:
-            return
-        try:
-            self.flush()
-        finally:
-            self._f.close()
-
-
 def jsonable(value: Any) -> Any:
     """``value`` as plain JSON types: numpy arrays and scalars to lists and numbers, dataclasses to objects,
     enums to their names, NaN and infinities to None (JSON has no NaN). TypeError for anything else."""
@@ -170,7 +140,7 @@ class Recorder:
         self._depth_queued = 0
         self._messages = 0
         self._accepting = False
-        self._file: _CountingFile | None = None
+        self._file: CountingFile | None = None
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
@@ -244,7 +214,7 @@ class Recorder:
         }}
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = _CountingFile(open(self.path, "wb"))  # the writer thread closes it
+            self._file = CountingFile(open(self.path, "wb"))  # the writer thread closes it
             self._writer = Writer(self._file, compression=CompressionType.ZSTD)
             self._writer.start(profile="", library=LIBRARY)
             for topic, (name, schema) in TOPICS.items():
@@ -412,43 +382,3 @@ def _check_t(topic: str, t: Any) -> float:
     if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)) or not math.isfinite(t):
         raise ValueError(f"recorder: a {topic} message needs its app-clock time 't' in s, got {t!r}")
     return float(t)
-
-
-def rotate(folder: str | os.PathLike[str], cfg: RecorderConfig) -> list[Path]:
-    """Delete the folder's oldest recordings (``*.mcap``, by modification time) until they take at most
-    ``max_folder_mb`` less ``max_file_mb``: room for the recording about to start. Returns the files deleted."""
-    folder = Path(folder)
-    found = []
-    try:
-        for path in folder.glob("*.mcap"):
-            st = path.stat()
-            found.append((st.st_mtime, path.name, path, st.st_size))
-    except OSError:  # no folder yet (nothing to rotate), or it cannot be read (start will say so)
-        return []
-    budget = (cfg.max_folder_mb - cfg.max_file_mb) * MB
-    total = sum(size for *_, size in found)
-    deleted = []
-    for _, _, path, size in sorted(found):
-        if total <= budget:  # room for one more file at its cap
-            break
-        try:
-            path.unlink()
-            deleted.append(path)
-        except FileNotFoundError:
-            pass
-        except OSError as exc:
-            log.warning("recorder: cannot delete %s to make room: %s", path, exc)
-            continue
-        total -= size
-    return deleted
-
-
-def new_recording_path(folder: str | os.PathLike[str], now: datetime | None = None) -> Path:
-    """``folder/flight-YYYYmmdd-HHMMSS.mcap`` (local time), with ``-1``, ``-2``... when that name is taken."""
-    stem = f"flight-{(now or datetime.now()):%Y%m%d-%H%M%S}"
-    path = Path(folder) / f"{stem}.mcap"
-    n = 0
-    while path.exists():
-        n += 1
-        path = Path(folder) / f"{stem}-{n}.mcap"
-    return path

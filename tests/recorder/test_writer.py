@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from recorder.folder import MB, new_recording_path, rotate
 from recorder.reader import read_recording
 from recorder.topics import DEPTH_TOPIC, TOPICS
-from recorder.writer import MB, Recorder, RecorderConfig, jsonable, new_recording_path, rotate
+from recorder.writer import Recorder, RecorderConfig, jsonable
 
 TRAJ = {"stamp_s": 10.0, "planner": "ego",
         "segments": [{"duration_s": 0.5, "coeffs": np.arange(18, dtype=float).reshape(3, 6)}]}
