@@ -52,13 +52,6 @@ def bench_experts(steps: int = 60, seed: int = 1000) -> dict[str, Any]:
     return out
 
 
-def _forget(planner, o_map: np.ndarray) -> None:
-    """Drop the planner's cached latents of this map (under every symmetry): it is encoded again, as a new map."""
-    key = np.packbits(o_map.astype(bool)).tobytes()
-    for sym in range(8):
-        planner._latents.pop((sym, key), None)
-
-
 def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any]:
     """``dt_step_ms``: the networks of one DT plan step (encoder + DT forward) in onnxruntime on one thread,
     median over the observations of a real flight (D39); ``dt_step_torch_ms``: the same forward in torch (one
@@ -84,11 +77,11 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
     ms, enc_ms, fwd_ms = [], [], []
     for obs in observations[:n]:
         obs = dataclasses.replace(obs)  # a fresh observation: nothing derived from it yet, as onboard
-        _forget(planner, obs.o_map)  # every step is a new camera map onboard: no latent reuse in the figure
+        planner.forget_latents(obs.o_map)  # every step is a new camera map onboard: no latent reuse in the figure
         t0 = time.perf_counter()
         planner.encode(obs.o_map)
         t1 = time.perf_counter()
-        _forget(planner, obs.o_map)
+        planner.forget_latents(obs.o_map)
         result = planner.plan(obs)
         if result.trajectory is not None:
             gate.check(result.trajectory, obs)
@@ -110,8 +103,7 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
             planner.plan(obs)
         planner.cfg = dataclasses.replace(normal, repair_clearance_m=normal.repair_clearance_m + 0.5)
         planner.check = strict
-        for cached in [c for c in planner._latents if c[0] != 0]:  # the copies' latents: none kept from before
-            del planner._latents[cached]
+        planner.forget_latents(symmetries=range(1, 8))  # the copies' latents: none kept from before
         t0 = time.perf_counter()
         withheld = planner.plan(dataclasses.replace(observations[i]))
         withheld_ms.append((time.perf_counter() - t0) * 1e3)

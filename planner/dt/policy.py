@@ -138,6 +138,13 @@ class DTPlanner:
         self._last_map = key
         return self._latent(0, key, o_map)
 
+    def forget_latents(self, o_map: np.ndarray | None = None, symmetries: range = range(8)) -> None:
+        """Drop the cached latents of ``o_map`` (None: of every map) under ``symmetries``: the next step encodes
+        them again, as it would a new camera map (benchmarks time that)."""
+        key = None if o_map is None else np.packbits(o_map.astype(bool)).tobytes()
+        for cached in [c for c in self._latents if c[0] in symmetries and (key is None or c[1] == key)]:
+            del self._latents[cached]
+
     def _latent(self, sym: int, key: bytes, grid: np.ndarray | None = None) -> np.ndarray:
         hit = self._latents.get((sym, key))
         if hit is None:

@@ -288,3 +288,39 @@ def test_a_dt_flight_logs_each_plan_step_with_how_the_plan_came_about(model):
     assert steps[0]["source"] == "symmetric" and steps[0]["reasons"] == ["unseen"]
     assert next(e["reasons"] for e in steps if e["source"] == "restart") == ["unsafe"]
 
+
+
+class _CountingEncoder:
+    """An encoder stand-in that counts the maps it encodes and answers zeros."""
+
+    def __init__(self, dim: int):
+        self.dim, self.calls = dim, 0
+
+    def run(self, _names, feeds):
+        self.calls += 1
+        return [np.zeros((1, self.dim), np.float32)]
+
+
+def test_a_map_seen_before_reuses_its_latent_until_it_is_forgotten(model):
+    _, _, out = model
+    p = _dt(out)
+    dim = p.encode(EMPTY).shape[-1]
+    p._enc = enc = _CountingEncoder(dim)
+    wall = _wall()
+    p.encode(EMPTY), p.encode(wall), p.encode(EMPTY)
+    assert enc.calls == 1  # EMPTY's latent came from before the stand-in; the wall's was new
+    p._latent(3, np.packbits(wall.astype(bool)).tobytes(), wall)  # a copy's latent (symmetry 3)
+    assert enc.calls == 2
+    p.forget_latents(symmetries=range(1, 8))  # the copies' latents only
+    p.encode(wall)
+    assert enc.calls == 2
+    p._latent(3, np.packbits(wall.astype(bool)).tobytes(), wall)
+    assert enc.calls == 3
+    p.forget_latents(wall)  # one map, every symmetry
+    p.encode(EMPTY)
+    assert enc.calls == 3
+    p.encode(wall)
+    assert enc.calls == 4
+    p.forget_latents()
+    p.encode(EMPTY)
+    assert enc.calls == 5
