@@ -71,6 +71,8 @@ episode:
   fallback:                   # safety.fallback.FallbackConfig: keep the last plan while 1 s of it is left, else brake
     keep_min_s: 1.0
     decel_m_s2: 1.5
+    hold_clearance_m: 0.55    # at rest: back off to this clearance (radius + a px4_sih hold's p95 wander, D67)
+    hold_reach_m: 0.5         # one back-off moves at most this far
   setpoints:                  # control.setpoints.SetpointConfig: px4_sih's feed-forward (D59)
     drag_ff_per_s: 1.0        # the vehicle's drag (flightstack fit-dynamics measures it)
     lead_s: 0.1               # the plan sampled this far ahead

@@ -29,7 +29,8 @@ class Decision:
     gated: bool
     """The gate refused the planner's plan."""
     fallback: str | None
-    """'keep' or 'brake' where the fallback flies."""
+    """'keep', 'brake' or 'back_off' (a hold moved clear, :func:`safety.fallback.back_off`) where the fallback
+    flies."""
 
 
 def decide(result: PlanResult, obs: Observation, gate: Gate, current: Trajectory, stop: FallbackConfig) -> Decision:
@@ -43,7 +44,8 @@ def decide(result: PlanResult, obs: Observation, gate: Gate, current: Trajectory
     if new is not None:
         return Decision(new, new, withheld, reason, False, None)
     kept = fallback(current, obs.stamp_s, stop, map_clearance(obs))
-    return Decision(kept, None, withheld, reason, gated is not None, "keep" if kept is current else "brake")
+    kind = "keep" if kept is current else "back_off" if kept.planner == "hold" else "brake"
+    return Decision(kept, None, withheld, reason, gated is not None, kind)
 
 
 def map_clearance(obs: Observation) -> Callable[[np.ndarray], np.ndarray]:

@@ -80,13 +80,14 @@ def _margin(traj: Trajectory, clearance) -> float:
 
 def test_a_stop_follows_the_plan_round_an_obstacle_that_a_straight_stop_would_hit():
     plan = curving()
+    PLAN_OR_STRAIGHT = FallbackConfig(keep_min_s=10.0, hold_clearance_m=0.0)  # the two stops alone, none aside
     cfg = FallbackConfig()
     straight_stop = brake(0.0, *plan.state(0.0), cfg)  # the stop straight along the velocity
     end_straight = straight_stop.sample(straight_stop.end_s)[0]
     # A pillar just right of where the straight stop ends: the plan turns left, away from it.
     right_of_it = pillar(end_straight[:2] + np.array([0.1, -0.35]))
     assert _margin(straight_stop, right_of_it) < 0.1
-    stop = fallback(plan, 0.0, FallbackConfig(keep_min_s=10.0), right_of_it)  # too little plan left: a stop
+    stop = fallback(plan, 0.0, PLAN_OR_STRAIGHT, right_of_it)  # too little plan left: a stop
     assert stop.planner == "brake" and _margin(stop, right_of_it) > _margin(straight_stop, right_of_it) + 0.05
     np.testing.assert_allclose(stop.state(0.0)[0], plan.state(0.0)[0], atol=1e-9)  # from the reference state
     np.testing.assert_allclose(stop.state(0.0)[1], plan.state(0.0)[1], atol=1e-9)
@@ -94,7 +95,68 @@ def test_a_stop_follows_the_plan_round_an_obstacle_that_a_straight_stop_would_hi
     assert stop.duration_s == straight_stop.duration_s  # the same deceleration
     np.testing.assert_allclose(stop.sample(stop.end_s)[0], plan.sample(stop.duration_s / 2.0)[0], atol=1e-9)
     # Without a map the plan's stop is taken; where the pillar stands on the plan's side, the straight one is.
-    assert np.allclose(fallback(plan, 0.0, FallbackConfig(keep_min_s=10.0)).sample(stop.end_s), stop.sample(stop.end_s))
+    assert np.allclose(fallback(plan, 0.0, PLAN_OR_STRAIGHT).sample(stop.end_s), stop.sample(stop.end_s))
     on_the_plan = pillar(stop.sample(stop.end_s)[0][:2] + np.array([0.0, 0.3]))
-    chosen = fallback(plan, 0.0, FallbackConfig(keep_min_s=10.0), on_the_plan)
+    chosen = fallback(plan, 0.0, PLAN_OR_STRAIGHT, on_the_plan)
     np.testing.assert_allclose(chosen.sample(chosen.end_s), straight_stop.sample(straight_stop.end_s), atol=1e-9)
+
+
+BACK_OFF = FallbackConfig(hold_clearance_m=0.55, hold_reach_m=0.5)
+
+
+def test_a_hold_too_near_an_obstacle_backs_off_to_where_it_is_clear_enough_and_stays():
+    near = pillar((0.0, 0.65))  # 0.35 m from START, under the hold's 0.55 m
+    hold = Trajectory.hold(0.0, START)
+    move = fallback(hold, 2.0, BACK_OFF, near)
+    assert move is not hold and move.planner == "hold" and move.stamp_s == 2.0
+    end = move.sample(np.array([move.end_s]))[0]
+    assert 0.55 - 1e-9 <= near(end[None])[0] < 0.55 + 0.5 / 5 + 1e-9  # the nearest ring that is clear enough
+    assert end[2] == START[2] and end[1] < START[1]  # at the same altitude, away from the pillar
+    path = move.sample(2.0 + np.linspace(0.0, move.duration_s, 50))
+    assert near(path).min() >= 0.35 - 1e-6  # never nearer on the way
+    np.testing.assert_allclose(move.state(2.0)[1], 0.0, atol=1e-9)  # from rest...
+    np.testing.assert_allclose(move.state(move.end_s)[1], 0.0, atol=1e-9)  # ...to rest
+    assert fallback(move, 2.5, BACK_OFF, near) is move  # under way: kept
+    assert fallback(move, move.end_s + 0.5, BACK_OFF, near) is move  # arrived and clear: kept
+
+
+def test_a_hold_stays_where_it_is_clear_enough_when_the_back_off_is_off_or_while_braking():
+    near = pillar((0.0, 0.65))
+    hold = Trajectory.hold(0.0, START)
+    assert fallback(hold, 2.0, FallbackConfig(hold_clearance_m=0.0), near) is hold  # 0: off
+    assert fallback(hold, 2.0, BACK_OFF, pillar((0.0, 1.0))) is hold  # 0.7 m: clear enough
+    assert fallback(hold, 2.0, BACK_OFF) is hold  # no map to judge on
+    stop = brake(0.0, START, np.array([0.8, 0.0, 0.0]), np.zeros(3), BACK_OFF)
+    assert fallback(stop, 0.5, BACK_OFF, near) is stop  # still stopping
+
+
+def test_a_hold_with_no_clearer_point_within_reach_stays():
+    def slot(pts):  # 0.35 m everywhere (a long slot seen from its middle): nowhere within reach is clearer
+        return np.full(len(pts), 0.35)
+
+    hold = Trajectory.hold(0.0, START)
+    assert fallback(hold, 2.0, BACK_OFF, slot) is hold
+
+
+def test_a_hold_in_a_narrow_gap_moves_to_the_clearest_point_within_reach():
+    def gap(pts):  # a 0.9 m wide corridor along x, the hold 0.3 m off its centre line
+        return 0.45 - np.abs(pts[:, 1] - 0.3)
+
+    hold = Trajectory.hold(0.0, START)
+    move = fallback(hold, 2.0, BACK_OFF, gap)
+    end = move.sample(np.array([move.end_s]))[0]
+    assert abs(end[1] - 0.3) < 0.5 / 5 / 2 + 0.05  # the centre line (within a ring's sampling)
+    assert gap(end[None])[0] > gap(START[None])[0]
+
+
+def test_with_a_hold_clearance_the_brake_ends_aside_of_an_obstacle_it_would_stop_near():
+    ahead = pillar((0.55, 0.0), radius=0.2)  # the straight stop from 0.8 m/s ends 0.24 m short of it
+    v = np.array([0.8, 0.0, 0.0])
+    straight_stop = brake(0.0, START, v, np.zeros(3), FallbackConfig(hold_clearance_m=0.0), clearance=ahead)
+    aside = brake(0.0, START, v, np.zeros(3), BACK_OFF, clearance=ahead)
+    ts = np.linspace(0.0, aside.duration_s, 30)
+    assert ahead(aside.sample(ts)).min() > ahead(straight_stop.sample(ts)).min() + 0.05
+    assert aside.duration_s == straight_stop.duration_s  # the same deceleration time
+    clear = pillar((0.0, 3.0))
+    far = brake(0.0, START, v, np.zeros(3), BACK_OFF, clearance=clear)  # clear enough: the straight stop
+    np.testing.assert_allclose(far.sample(np.array([far.end_s]))[0], START + v * far.duration_s / 2.0, atol=1e-9)
