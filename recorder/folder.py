@@ -7,10 +7,7 @@ import logging
 import os
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:
-    from recorder.writer import RecorderConfig
+from typing import Any
 
 log = logging.getLogger(__name__)
 
@@ -47,9 +44,10 @@ class CountingFile:
             self._f.close()
 
 
-def rotate(folder: str | os.PathLike[str], cfg: RecorderConfig) -> list[Path]:
+def rotate(folder: str | os.PathLike[str], cfg: Any) -> list[Path]:
     """Delete the folder's oldest recordings (``*.mcap``, by modification time) until they take at most
-    ``max_folder_mb`` less ``max_file_mb``: room for the recording about to start. Returns the files deleted."""
+    ``max_folder_mb`` less ``max_file_mb`` (``cfg``: a ``recorder.writer.RecorderConfig``, not imported here: the
+    writer imports this module): room for the recording about to start. Returns the files deleted."""
     folder = Path(folder)
     found = []
     try:
