@@ -22,8 +22,7 @@ RC: RC_CHANNELS_OVERRIDE (from either link) is the vehicle's RC. It streams RC_C
 UINT16_MAX read as unused) to both links. When overrides stop for COM_RC_LOSS_T, RC is lost: RC_CHANNELS stop (PX4
 sends them only for new RC input) and SYS_STATUS drops its RC_RECEIVER health bit (MAVSDK's rc_status).
 
-Fault hooks (tests and ``flightstack vehicle`` flags): :meth:`SimPX4.drop_api_link`, :meth:`SimPX4.stall_telemetry`,
-:meth:`SimPX4.refuse_offboard`, :meth:`SimPX4.degrade_gps`, :meth:`SimPX4.refuse_arming`.
+Fault hooks (tests and ``flightstack vehicle`` flags): :class:`sim.vehicle_faults.FaultHooks`.
 """
 
 from __future__ import annotations
@@ -33,20 +32,20 @@ import math
 import select
 import threading
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.dynamics import DynamicsConfig, Multicopter, VehicleState
 from sim.vehicle_commander import ACCEPTED, DENIED, UNSUPPORTED, Command, Commander, Transition
+from sim.vehicle_faults import API, FaultHooks
 from sim.vehicle_link import MavlinkUdpLink
 from sim.vehicle_px4 import (
     API_STREAMS_HZ,
     GCS_STREAMS_HZ,
     PARAMS,
     STREAM_IDS,
-    Home,
+    VehicleConfig,
     dynamics_params,
     param_from_wire,
     param_to_wire,
@@ -56,39 +55,13 @@ from sim.vehicle_px4 import (
 )
 from sim.vehicle_telemetry import BUILDERS, GpsState, Snapshot, autopilot_version
 
-API, GCS = "api", "gcs"
+GCS = "gcs"
 STREAM_NAMES = {v: k for k, v in STREAM_IDS.items()}
 MAX_CATCH_UP_STEPS = 10
 JOIN_TIMEOUT_S = 5.0
 
 
-@dataclass(frozen=True)
-class VehicleConfig:
-    """The simulated PX4's links and surroundings (its motion: a :class:`sim.dynamics.DynamicsConfig`)."""
-
-    api_port: int = 14540
-    """UDP port the API (offboard) link sends to: where the MAVSDK client listens."""
-    gcs_port: int = 14550
-    """UDP port the ground-station link sends to."""
-    host: str = "127.0.0.1"
-    api_local_port: int = 0
-    """Port the API link binds (PX4 SITL: 14580); 0 = any free one."""
-    gcs_local_port: int = 0
-    """Port the ground-station link binds (PX4 SITL: 18570); 0 = any free one."""
-    home: Home = field(default_factory=Home)
-    """Where the local NED origin is on Earth."""
-    pos_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Start (and home) position in local NED; its down coordinate is the ground."""
-    yaw_rad: float = 0.0
-    seed: int = 0
-    gps_fix_type: int = mavlink.GPS_FIX_TYPE_3D_FIX
-    """GPS_FIX_TYPE_*: NO_FIX 1, 3D_FIX 3, RTK_FLOAT 5, RTK_FIXED 6."""
-    satellites: int = 12
-    params: dict[str, float] = field(default_factory=dict)
-    """Parameter overrides at boot, e.g. {"MIS_TAKEOFF_ALT": 1.0}; an unknown name is an error."""
-
-
-class SimPX4:
+class SimPX4(FaultHooks):
     """The simulated PX4. ``with SimPX4(api_port=p, gcs_port=q) as px4: ...`` or start()/stop().
 
     Keyword overrides replace :class:`VehicleConfig` fields; ``dyn_cfg`` None loads the ``px4_sih`` preset."""
@@ -219,41 +192,6 @@ class SimPX4:
         time.monotonic() stamps): count, rate_hz, interval_p50_s, interval_p99_s, interval_max_s, last_age_s.
         Stamped on arrival at the vehicle."""
         return self._cmdr.setpoints.stats(window_s, between=between)
-
-    # --- fault hooks ---------------------------------------------------------------------------------------
-
-    def drop_api_link(self, duration_s: float) -> None:
-        """The API link neither sends nor receives for ``duration_s`` (what arrives meanwhile is lost)."""
-        self._links[API].drop(duration_s)
-
-    def stall_telemetry(self, duration_s: float, keep_heartbeat: bool = True) -> float:
-        """For ``duration_s`` on both links: stop every stream but HEARTBEAT (``keep_heartbeat``), or the
-        reverse, only HEARTBEAT stops (a vehicle that looks disconnected while its telemetry flows).
-        Command ACKs, PARAM_VALUEs and STATUSTEXTs still go out. Returns when it began (``time.monotonic()``,
-        one clock for every process of the machine): nothing it stops is sent after that."""
-        with self._lock:
-            began = time.monotonic()
-            self._stall_until = began + duration_s
-            self._stall_keeps_heartbeat = keep_heartbeat
-        return began
-
-    def refuse_offboard(self, reason: str | None = "refused by fault hook") -> None:
-        """Refuse every switch to offboard (None: accept again, by the usual rules)."""
-        with self._lock:
-            self._cmdr.offboard_refusal = reason
-
-    def refuse_arming(self, reason: str | None) -> None:
-        """Refuse arming with "Arming denied: <reason>" (None: arm by the usual checks)."""
-        with self._lock:
-            self._cmdr.arming_refusal = reason
-
-    def degrade_gps(self, fix_type: int = mavlink.GPS_FIX_TYPE_NO_FIX, eph_m: float = 50.0,
-                    satellites: int | None = None) -> None:
-        """Set the GPS (GPS_FIX_TYPE_*); below a 3D fix arming is refused and SYS_STATUS reports GPS unhealthy.
-        The estimate is not degraded with it."""
-        with self._lock:
-            sats = satellites if satellites is not None else (4 if fix_type < mavlink.GPS_FIX_TYPE_3D_FIX else 12)
-            self._cmdr.gps = GpsState(fix_type=fix_type, satellites=sats, eph_m=eph_m, epv_m=1.5 * eph_m)
 
     # --- physics thread ------------------------------------------------------------------------------------
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -215,3 +215,29 @@ def setpoint_is_empty(sp: Setpoint) -> bool:
     """Every field ignored: PX4 does not take such a message as offboard control."""
     return bool(np.isnan(sp.pos_ned_m).all() and np.isnan(sp.vel_ned_m_s).all() and np.isnan(sp.acc_ned_m_s2).all()
                 and math.isnan(sp.yaw_rad) and math.isnan(sp.yaw_rate_rad_s))
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The simulated PX4's links and surroundings (its motion: a :class:`sim.dynamics.DynamicsConfig`)."""
+
+    api_port: int = 14540
+    """UDP port the API (offboard) link sends to: where the MAVSDK client listens."""
+    gcs_port: int = 14550
+    """UDP port the ground-station link sends to."""
+    host: str = "127.0.0.1"
+    api_local_port: int = 0
+    """Port the API link binds (PX4 SITL: 14580); 0 = any free one."""
+    gcs_local_port: int = 0
+    """Port the ground-station link binds (PX4 SITL: 18570); 0 = any free one."""
+    home: Home = field(default_factory=Home)
+    """Where the local NED origin is on Earth."""
+    pos_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Start (and home) position in local NED; its down coordinate is the ground."""
+    yaw_rad: float = 0.0
+    seed: int = 0
+    gps_fix_type: int = mavlink.GPS_FIX_TYPE_3D_FIX
+    """GPS_FIX_TYPE_*: NO_FIX 1, 3D_FIX 3, RTK_FLOAT 5, RTK_FIXED 6."""
+    satellites: int = 12
+    params: dict[str, float] = field(default_factory=dict)
+    """Parameter overrides at boot, e.g. {"MIS_TAKEOFF_ALT": 1.0}; an unknown name is an error."""
