@@ -68,10 +68,9 @@ def brake(stamp_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, cfg
     if clearance is None:
         ends = ends[:1]  # nothing to compare them on: the plan's stop where there is one
     elif cfg.hold_clearance_m > 0.0:  # stops that end aside, as far as the deceleration allows, for the hold
-        reach = min(cfg.hold_reach_m, cfg.decel_m_s2 * t * t / 5.8)  # a rest-to-rest quintic's peak acc: 5.77 d/T^2
-        ang = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+        reach = min(cfg.hold_reach_m, cfg.decel_m_s2 * t * t / _PEAK_ACC)
         straight = ends[-1]
-        ends += [straight + r * np.array([np.cos(a), np.sin(a), 0.0]) for r in (reach / 2.0, reach) for a in ang]
+        ends += [straight + np.array([dx, dy, 0.0]) for dx, dy in _rings((reach / 2.0, reach), 8)]
     stops = [Trajectory.single(stamp_s, quintic.from_head_tail(
         head, quintic.solve_boundary(head, end, np.zeros(3), np.zeros(3), t)), t, "brake") for end in ends]
     if len(stops) == 1:
@@ -123,6 +122,14 @@ def _still_clear(current: Trajectory, stamp_s: float, cfg: FallbackConfig, clear
 
 _BACK_OFF_RINGS = 5
 _BACK_OFF_DIRECTIONS = 16
+_PEAK_ACC = 5.8
+"""A rest-to-rest quintic moving d in T peaks at 5.77 d / T^2."""
+
+
+def _rings(radii, n: int) -> np.ndarray:
+    """(len(radii) * n, 2) horizontal offsets: ``n`` directions on each ring, the rings in the order given."""
+    ang = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return (np.asarray(radii, float)[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)[None]).reshape(-1, 2)
 
 
 def back_off(pos: np.ndarray, stamp_s: float, cfg: FallbackConfig, clearance: Clearance) -> Trajectory | None:
@@ -134,9 +141,7 @@ def back_off(pos: np.ndarray, stamp_s: float, cfg: FallbackConfig, clearance: Cl
     here = float(clearance(pos[None])[0])
     if here >= cfg.hold_clearance_m - 1e-6:  # (a back-off's end point is that clear, to rounding)
         return None
-    radii = cfg.hold_reach_m * np.arange(1, _BACK_OFF_RINGS + 1) / _BACK_OFF_RINGS
-    ang = np.linspace(0.0, 2.0 * np.pi, _BACK_OFF_DIRECTIONS, endpoint=False)
-    offsets = (radii[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)[None]).reshape(-1, 2)
+    offsets = _rings(cfg.hold_reach_m * np.arange(1, _BACK_OFF_RINGS + 1) / _BACK_OFF_RINGS, _BACK_OFF_DIRECTIONS)
     cands = np.tile(pos, (len(offsets), 1))
     cands[:, :2] += offsets
     d = clearance(cands)
@@ -147,7 +152,7 @@ def back_off(pos: np.ndarray, stamp_s: float, cfg: FallbackConfig, clearance: Cl
     for i in order:
         if not clear[i] and (clear.any() or d[i] <= here + 1e-6):
             continue
-        t = max(cfg.min_stop_s, float(np.sqrt(5.8 * dist[i] / cfg.decel_m_s2)))  # a quintic's peak acc: 5.77 d/T^2
+        t = max(cfg.min_stop_s, float(np.sqrt(_PEAK_ACC * dist[i] / cfg.decel_m_s2)))
         head = quintic.head_from_state(pos, np.zeros(3), np.zeros(3))
         move = Trajectory.single(stamp_s, quintic.from_head_tail(
             head, quintic.solve_boundary(head, cands[i], np.zeros(3), np.zeros(3), t)), t, "hold")
