@@ -10,14 +10,15 @@ from torch.nn import functional as F
 from learning.dt_model import DecisionTransformer
 
 
-def dt_loss(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor], act: torch.Tensor, w: torch.Tensor,
+def dt_loss(out: torch.Tensor | tuple[torch.Tensor, ...], act: torch.Tensor, w: torch.Tensor,
             wta_eps: float, mode_weight: float) -> torch.Tensor:
-    """Action MSE over the weighted steps; with several modes (``out`` = (actions (B,K,M,9), logits (B,K,M))),
-    the relaxed winner-take-all MSE plus the classifier's cross-entropy towards the nearest mode."""
+    """Action MSE over the weighted steps; with several modes (``out`` = (actions (B,K,M,9), logits (B,K,M)[,
+    costs])), the relaxed winner-take-all MSE plus the classifier's cross-entropy towards the nearest mode. The
+    cost head's loss is :func:`cost_loss`."""
     total = w.sum().clamp(min=1.0)
     if isinstance(out, torch.Tensor):
         return (((out - act) ** 2).mean(-1) * w).sum() / total
-    pred, logits = out
+    pred, logits = out[:2]
     err = ((pred - act[:, :, None]) ** 2).mean(-1)  # (B, K, M)
     best = err.argmin(-1)
     mse = (1 - wta_eps) * err.gather(-1, best[..., None])[..., 0] + wta_eps * err.mean(-1)
@@ -25,12 +26,19 @@ def dt_loss(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor], act: torch.Te
     return ((mse + mode_weight * ce) * w).sum() / total
 
 
-def chosen_action(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-    """The action the runtime flies first: the only one, or the mode with the highest logit (B, K, 9)."""
+def cost_loss(cost: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """The cost head's squared error (B, K, M) against each hypothesis's cost, over the real steps ``mask``
+    (B, K): every step has a map, labelled or not."""
+    return (((cost - target) ** 2).mean(-1) * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def chosen_action(out: torch.Tensor | tuple[torch.Tensor, ...]) -> torch.Tensor:
+    """The action the runtime tries first (B, K, 9): the only one, the mode with the highest logit, or with a
+    cost head the cheapest (as ``planner.dt.policy`` orders them; it also leaves out unlikely modes)."""
     if isinstance(out, torch.Tensor):
         return out
-    pred, logits = out
-    return pred.gather(2, logits.argmax(-1)[..., None, None].expand(-1, -1, 1, pred.shape[-1]))[:, :, 0]
+    pred, score = out[0], (-out[2] if len(out) > 2 else out[1])
+    return pred.gather(2, score.argmax(-1)[..., None, None].expand(-1, -1, 1, pred.shape[-1]))[:, :, 0]
 
 
 @torch.no_grad()
@@ -40,7 +48,7 @@ def init_dt_from(model: DecisionTransformer, source: DecisionTransformer, seed: 
     own = model.state_dict()
     src = source.state_dict()
     for name, value in src.items():
-        if name.startswith(("head.", "mode_head.")):
+        if name.startswith(("head.", "mode_head.", "cost_head.")):
             continue
         if name not in own or own[name].shape != value.shape:
             raise ValueError(f"--init-from: the source DT's {name} has shape {tuple(value.shape)}, this config's "
@@ -59,4 +67,6 @@ def init_dt_from(model: DecisionTransformer, source: DecisionTransformer, seed: 
         if m > 1:
             own[f"mode_head.{part}"] = src[f"mode_head.{part}"].clone() if ms == m else torch.zeros_like(
                 own[f"mode_head.{part}"])
+        if model.cost_head is not None and source.cost_head is not None and ms == m:
+            own[f"cost_head.{part}"] = src[f"cost_head.{part}"].clone()  # else this model's own initial head
     model.load_state_dict(own)

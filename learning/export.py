@@ -86,7 +86,7 @@ def parity(enc: MapEncoder, model: DecisionTransformer, enc_path: Path, dt_path:
             ref = enc(torch.from_numpy(o_map)).numpy()
             err_enc = max(err_enc, float(np.abs(s_enc.run(None, {"o_map": o_map})[0] - ref).max()))
             ref = model(*(torch.from_numpy(a) for a in dt_in))
-            ref = (ref,) if isinstance(ref, torch.Tensor) else ref  # (actions,) or (actions, mode logits)
+            ref = (ref,) if isinstance(ref, torch.Tensor) else ref  # (actions,) or (actions, mode logits[, costs])
             got = s_dt.run(None, dict(zip(DT_INPUTS, dt_in)))
             for r, g in zip(ref, got, strict=True):
                 err_dt = max(err_dt, float(np.abs(g - r.numpy()).max()))
@@ -120,7 +120,9 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
     _export(enc, (torch.from_numpy(example_map),), enc_path, ["o_map"], ["latent"])
     example = tuple(torch.from_numpy(a) for a in dt_example(data, latents, norm, int(tr[0]), k))
     modes = model.cfg.action_modes
-    _export(model, example, dt_path, list(DT_INPUTS), ["action_pred"] + (["mode_logits"] if modes > 1 else []))
+    cost = model.cost_head is not None
+    _export(model, example, dt_path, list(DT_INPUTS),
+            ["action_pred"] + (["mode_logits"] if modes > 1 else []) + (["hypothesis_cost"] if cost else []))
     rng = np.random.default_rng(cfg.seed)
     picks = rng.choice(data.n_steps, size=min(16, data.n_steps), replace=False)
     samples = [(data.maps(np.array([i])), dt_example(data, latents, norm, int(i), k)) for i in picks]
@@ -142,7 +144,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
         "onnx_sha256": {"encoder": sha256_of(enc_path), "dt": sha256_of(dt_path)},
         "obs_shape": list(data.obs_shape), "map_res_m": float(training.get("map_res_m", 0.1)),
         "latent_dim": cfg.ae.latent_dim, "context_len": k, "target_dim": cfg.dt.target_dim,
-        "action_dim": cfg.dt.action_dim, "action_modes": modes,
+        "action_dim": cfg.dt.action_dim, "action_modes": modes, "hypothesis_cost": cost,
         "action_norm": {"horizon_s": norm.horizon_s, "length_m": norm.action_length_m,
                         "scale": norm.action_scale.tolist(), "layout": "a3,a4,a5 for x, then y, then z"},
         "target_norm": {"mean": norm.target_mean.tolist(), "std": norm.target_std.tolist()},

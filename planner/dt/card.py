@@ -76,9 +76,12 @@ def expected_inputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
 
 
 def expected_outputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
-    """The output names and shapes each graph must declare. A card without ``action_modes`` has one mode."""
+    """The output names and shapes each graph must declare. A card without ``action_modes`` has one mode, one
+    without ``hypothesis_cost`` no cost head."""
     k, m, a = card["context_len"], int(card.get("action_modes", 1)), card["action_dim"]
     dt = {"action_pred": [1, k, a]} if m == 1 else {"action_pred": [1, k, m, a], "mode_logits": [1, k, m]}
+    if card.get("hypothesis_cost"):
+        dt["hypothesis_cost"] = [1, k, m]
     return {"encoder": {"latent": [1, card["latent_dim"]]}, "dt": dt}
 
 

@@ -6,8 +6,9 @@ state. The RTG can change at any step (an RC knob, a QGC parameter, a mid-flight
 training range are clamped, with one warning per new out-of-range request. A non-finite output gives no plan,
 so the fallback takes over.
 
-A several-mode model offers one plan per hypothesis, ranked by its own score: the most likely that passes the
-safety gate's check flies, and is the model's own plan. The runtime is handed that check (``check``) and asks it
+A several-mode model offers one plan per hypothesis, ranked by its own score (its learned cost per hypothesis,
+cheapest first, where the card has one; else how likely it finds each): the first that passes the safety gate's
+check flies, and is the model's own plan. The runtime is handed that check (``check``) and asks it
 of every plan it considers; where every one of the DT's plans is withheld it tries its retries and repair
 (``DTRuntimeConfig``). Every result says which of them gave the plan (``PlanResult``).
 """
@@ -128,7 +129,7 @@ class DTPlanner:
         self._latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
         self.last_mode = 0
-        """Which of the model's hypotheses, by its rank (0: its most likely), gave the last plan that passed."""
+        """Which of the model's hypotheses, by its rank (0: the first it offers), gave the last plan that passed."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; a map seen before (hovering, a stale camera) reuses its latent."""
@@ -292,8 +293,8 @@ class DTPlanner:
 
     def _predict(self, ctx: list[tuple[float, np.ndarray, np.ndarray]]) -> np.ndarray | None:
         """The DT's raw network actions (M, 9) for the newest step of ``ctx`` (:meth:`_context`), most likely
-        first (M = 1 for a one-mode model; a several-mode model's hypotheses under ``MODE_MIN_PROB`` left out), or
-        None if any is not finite."""
+        first (M = 1 for a one-mode model; a several-mode model's hypotheses under ``MODE_MIN_PROB`` left out, the
+        rest in the order of its cost head where it has one), or None if any is not finite."""
         k, n = self.k, len(ctx)
         rtg = np.zeros((1, k, 1), np.float32)
         lat = np.zeros((1, k, len(ctx[0][1])), np.float32)
@@ -310,5 +311,8 @@ class DTPlanner:
             p = np.exp(logits - logits.max())
             p /= p.sum()
             order = np.argsort(-p, kind="stable")
-            modes = modes[order[(p[order] >= MODE_MIN_PROB) | (np.arange(len(p)) == 0)]]
+            order = order[(p[order] >= MODE_MIN_PROB) | (np.arange(len(p)) == 0)]
+            if len(out) > 2:  # the model's cost per hypothesis: the cheapest first
+                order = order[np.argsort(out[2][0, -1][order], kind="stable")]
+            modes = modes[order]
         return modes if np.all(np.isfinite(modes)) else None
