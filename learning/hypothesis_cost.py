@@ -1,12 +1,12 @@
 """What each of the DT's hypotheses would cost: the target of its learned cost head (Loquercio et al., "Learning
 High-Speed Flight in the Wild", 2021: several hypotheses, a cost per hypothesis trained against privileged
-knowledge of the obstacles; docs/decisions.md D68). Here the privilege is the map read exactly, as the safety gate
-reads it, where the DT sees it through a frozen autoencoder's latent.
+knowledge of the obstacles; docs/decisions.md D68). Here the privilege is the map read exactly, where the DT sees
+it only through a frozen autoencoder's latent.
 
-A hypothesis's cost is read off its step's own map, which the model sees only through its encoder's latent: the
-clearance the safety gate reads (``LocalGrid.clearance``: the distance to the nearest obstacle surface, a column
-occupied at any height) at each of ``samples`` points along the planned quintic, its minimum over the horizon, mapped to ``1 − clearance / clearance_m`` clipped to
-[0, 1] (0: the plan keeps ``clearance_m`` from everything mapped; 1: it touches). Training only (NumPy).
+A hypothesis's cost: the clearance the safety gate reads off its step's map (``LocalGrid.clearance``: the distance
+to the nearest obstacle surface, a column occupied at any height) at each of ``samples`` points along the planned
+quintic, its minimum over the horizon, mapped to ``1 − clearance / clearance_m`` clipped to [0, 1] (0: the plan
+keeps ``clearance_m`` from everything mapped; 1: it touches). Training only (NumPy).
 """
 
 from __future__ import annotations
