@@ -6,7 +6,8 @@ it only through a frozen autoencoder's latent.
 A hypothesis's cost: the clearance the safety gate reads off its step's map (``LocalGrid.clearance``: the distance
 to the nearest obstacle surface, a column occupied at any height) at each of ``samples`` points along the planned
 quintic, its minimum over the horizon, mapped to ``1 − clearance / clearance_m`` clipped to [0, 1] (0: the plan
-keeps ``clearance_m`` from everything mapped; 1: it touches). Training only (NumPy).
+keeps ``clearance_m`` from everything mapped; 1: it touches); a hypothesis faster than the safety gate lets fly
+(``GateConfig.max_speed_m_s`` within ``check_s``) costs 1 too. Training only (NumPy).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from tqdm import tqdm
 
 from planner.dt.normalization import Normalization, transform_actions
 from planner.localgrid import LocalGrid
+from safety.gate import GateConfig
 
 FIELD_FAR_M = 20.0
 """The field is capped here (a window with nothing in it reads this everywhere)."""
@@ -52,17 +54,32 @@ def clearance_fields(maps_bits: np.ndarray, obs_shape: tuple[int, int, int], res
     return out
 
 
+def _horizontal_coeffs(actions: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """(…, 2, 5): the x and y coefficients of τ¹ … τ⁵ of each raw action (…, 9) a3..a5 (x, then y, then z) flown
+    from velocity ``vel`` and acceleration ``acc`` (…, 3, broadcast over the actions' leading axes)."""
+    tail = np.asarray(actions, float).reshape(*actions.shape[:-1], 3, 3)[..., :2, :]  # (…, xy, a3..a5)
+    lead = (*tail.shape[:-1], 1)
+    return np.concatenate([np.broadcast_to(np.asarray(vel, float)[..., :2, None], lead),
+                           np.broadcast_to(0.5 * np.asarray(acc, float)[..., :2, None], lead), tail], axis=-1)
+
+
 def hypothesis_positions(actions: np.ndarray, vel: np.ndarray, acc: np.ndarray, horizon_s: float,
                          samples: int) -> np.ndarray:
-    """Horizontal offsets (…, samples, 2) from the start of each raw action (…, 9) a3..a5 (x, then y, then z),
-    flown from velocity ``vel`` and acceleration ``acc`` (…, 3), at τ = horizon · (1 … samples) / samples."""
+    """Horizontal offsets (…, samples, 2) from the start of each raw action (…, 9), at τ = horizon · (1 …
+    samples) / samples (see :func:`_horizontal_coeffs`)."""
     tau = horizon_s * np.arange(1, samples + 1) / samples
-    tail = np.asarray(actions, float).reshape(*actions.shape[:-1], 3, 3)[..., :2, :]  # (…, xy, a3..a5)
     powers = tau[:, None] ** np.arange(1, 6)[None]  # (samples, 5): τ, τ², …, τ⁵
-    lead = (*tail.shape[:-1], 1)  # vel and acc broadcast over the actions' leading axes
-    coeffs = np.concatenate([np.broadcast_to(np.asarray(vel, float)[..., :2, None], lead),
-                             np.broadcast_to(0.5 * np.asarray(acc, float)[..., :2, None], lead), tail], axis=-1)
-    return np.einsum("...ak,sk->...sa", coeffs, powers)
+    return np.einsum("...ak,sk->...sa", _horizontal_coeffs(actions, vel, acc), powers)
+
+
+def hypothesis_top_speed(actions: np.ndarray, vel: np.ndarray, acc: np.ndarray, span_s: float,
+                         samples: int = 16) -> np.ndarray:
+    """The highest horizontal speed (…) of each raw action over its first ``span_s``, at ``samples`` points from
+    its start, as the gate samples it."""
+    tau = np.linspace(0.0, span_s, samples)
+    dpowers = np.arange(1, 6)[None] * tau[:, None] ** np.arange(0, 5)[None]  # d/dτ of τ, …, τ⁵
+    v = np.einsum("...ak,sk->...sa", _horizontal_coeffs(actions, vel, acc), dpowers)
+    return np.linalg.norm(v, axis=-1).max(axis=-1)
 
 
 def plan_costs(offsets: np.ndarray, fields: np.ndarray, res_m: float, clearance_m: float) -> np.ndarray:
@@ -86,6 +103,9 @@ def batch_costs(pred: np.ndarray, target_raw: np.ndarray, fields: np.ndarray, ma
     raw = norm.action_out(pred)
     back = np.broadcast_to(np.swapaxes(mats, -1, -2)[:, None, None], (*pred.shape[:3], 2, 2))
     own = transform_actions(raw, back)  # each hypothesis in the data's frame, where its field lies
-    offsets = hypothesis_positions(own, target_raw[:, :, None, 3:6], target_raw[:, :, None, 9:12], norm.horizon_s,
-                                   cfg.samples)  # (B, K, M, samples, 2)
-    return plan_costs(offsets, fields, res_m, cfg.clearance_m)
+    vel, acc = target_raw[:, :, None, 3:6], target_raw[:, :, None, 9:12]
+    offsets = hypothesis_positions(own, vel, acc, norm.horizon_s, cfg.samples)  # (B, K, M, samples, 2)
+    cost = plan_costs(offsets, fields, res_m, cfg.clearance_m)
+    gate = GateConfig()
+    too_fast = hypothesis_top_speed(own, vel, acc, min(gate.check_s, norm.horizon_s)) > gate.max_speed_m_s
+    return np.where(too_fast, 1.0, cost)  # a plan the gate withholds as too fast costs what a collision does

@@ -7,7 +7,14 @@ import pytest
 import torch
 
 from flightstack.cli import main
-from learning.hypothesis_cost import CostConfig, batch_costs, clearance_fields, hypothesis_positions, plan_costs
+from learning.hypothesis_cost import (
+    CostConfig,
+    batch_costs,
+    clearance_fields,
+    hypothesis_positions,
+    hypothesis_top_speed,
+    plan_costs,
+)
 from planner import quintic
 from planner.dt.card import load_card
 from planner.dt.normalization import Normalization, symmetries, transform_actions
@@ -74,6 +81,17 @@ def test_a_hypothesis_costs_the_same_under_every_symmetry_it_was_shown():
         want = got if want is None else want
         np.testing.assert_allclose(got, want, atol=1e-6)
     assert want[0, 0, 0] == 1.0 and want[0, 0, 2] < 0.5  # into the wall; back and away (0.8 m drift north)
+
+
+def test_a_hypothesis_the_gate_would_withhold_as_too_fast_costs_as_much_as_a_collision():
+    field = _fields(np.zeros(SHAPE, np.uint8))  # nothing to hit
+    norm = Normalization(np.zeros(12), np.ones(12), 1.6, np.full(9, 20.0), 2.0, 100.0, 1.0)
+    raw = np.stack([_tail((1.0, 0.0)), _tail((3.0, 0.0))])  # rest to rest over 2 s: peak 0.94 and 2.8 m/s
+    np.testing.assert_allclose(hypothesis_top_speed(raw, np.zeros(3), np.zeros(3), 2.0, 201),
+                               [15 / 16, 45 / 16], rtol=1e-3)  # a quintic's peak: 15/8 of the mean speed
+    pred = norm.action_in(raw)[None, None]
+    got = batch_costs(pred, np.zeros((1, 1, 12)), field[None], np.eye(2)[None], norm, RES, CostConfig())
+    np.testing.assert_allclose(got[0, 0], [0.0, 1.0])
 
 
 @pytest.fixture(scope="module")
