@@ -184,3 +184,22 @@ def test_a_model_with_a_cost_head_flies_its_cheapest_hypothesis(costed, logits, 
     want = {"ahead": (1.0, 0.0), "west": (0.0, -1.0)}[flown]
     assert result.own and p.last_mode == 0
     np.testing.assert_allclose(end[:2], want, atol=1e-6)
+
+
+def test_a_fine_tune_keeps_its_sources_cost_head_and_a_new_one_starts_its_own():
+    from learning.dt_model import DecisionTransformer, DTConfig
+    from learning.dt_objective import init_dt_from
+
+    def dt(modes, cost, seed):
+        torch.manual_seed(seed)
+        return DecisionTransformer(DTConfig(embed_dim=16, n_layer=1, n_head=2, context_len=2, action_modes=modes,
+                                            cost_head=cost), latent_dim=4)
+
+    src, same, fresh = dt(3, True, 0), dt(3, True, 1), dt(3, True, 2)
+    before = fresh.cost_head.weight.clone()
+    init_dt_from(same, src, seed=0)
+    init_dt_from(fresh, dt(1, False, 3), seed=0)  # from a one-mode model: the cost head is the new model's own
+    assert torch.equal(same.cost_head.weight, src.cost_head.weight)
+    assert torch.equal(fresh.cost_head.weight, before)
+    with pytest.raises(ValueError, match="action_modes"):
+        dt(1, True, 0)
