@@ -35,8 +35,6 @@
 #   n_head: 4
 #   context_len: 10
 #   dropout: 0.1
-#   action_modes: 1           # >1: that many tanh actions + mode logits, winner-take-all (D32)
-#   cost_head: false          # with action_modes > 1: a learned cost per hypothesis, the cheapest flown first (D68)
 # dt_train:
 #   steps: 20000
 #   batch: 64
@@ -45,9 +43,3 @@
 #   warmup_steps: 1000
 #   grad_clip: 0.25
 #   val_every: 500
-#   wta_eps: 0.05             # with action_modes > 1: every mode's share of each label's loss
-#   mode_weight: 0.01         #   and the weight of the mode classifier's cross-entropy
-# cost:                       # the cost head's target (learning/hypothesis_cost.py, D68)
-#   weight: 0.5               # its squared error beside the action loss
-#   clearance_m: 0.9          # a hypothesis this clear of every mapped obstacle costs 0; touching one costs 1
-#   samples: 10               # points along each hypothesis's horizon

@@ -31,14 +31,6 @@ class DTConfig:
     n_head: int = field(default=4, metadata={"min": 1})
     context_len: int = field(default=10, metadata={"min": 1})
     dropout: float = field(default=0.1, metadata={"min": 0.0, "max": 0.9})
-    action_modes: int = field(default=1, metadata={"min": 1, "max": 16})
-    """1: one tanh action per state token (the seed's head). M > 1: M tanh actions and M mode logits, trained
-    winner-take-all, so that a choice between sides (left or right of a pillar) is a choice of mode, not their
-    mean (docs/decisions.md D32)."""
-    cost_head: bool = False
-    """With M > 1: a learned cost per hypothesis (Loquercio et al. 2021), in (0, 1), trained on what each of
-    the model's own hypotheses costs against its step's map (``learning/hypothesis_cost.py``); the runtime flies
-    the cheapest first (docs/decisions.md D68)."""
     target_dim: int = 12
     action_dim: int = 9
 
@@ -157,9 +149,7 @@ class Block(nn.Module):
 
 
 class DecisionTransformer(nn.Module):
-    """(rtg (B,K,1), latent (B,K,L), target (B,K,12), action (B,K,9), mask (B,K)) → action (B,K,9) in (−1, 1);
-    with ``action_modes`` M > 1, (actions (B,K,M,9) in (−1, 1), mode logits (B,K,M)), and with ``cost_head``
-    the hypotheses' costs (B,K,M) in (0, 1) as a third.
+    """(rtg (B,K,1), latent (B,K,L), target (B,K,12), action (B,K,9), mask (B,K)) → action (B,K,9) in (−1, 1).
 
     Tokens are interleaved R_1, s_1, a_1, …, R_K, s_K, a_K; the action of step k is read from the output at s_k,
     which attends to everything before it but not to a_k. ``mask`` is 1 for real steps, 0 for left padding."""
@@ -177,16 +167,12 @@ class DecisionTransformer(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.n_layer))
         self.ln_f = nn.LayerNorm(d)
-        self.head = nn.Linear(d, cfg.action_modes * cfg.action_dim)
-        self.mode_head = nn.Linear(d, cfg.action_modes) if cfg.action_modes > 1 else None
-        if cfg.cost_head and cfg.action_modes < 2:
-            raise ValueError("dt.cost_head scores several hypotheses: it needs action_modes ≥ 2")
-        self.cost_head = nn.Linear(d, cfg.action_modes) if cfg.cost_head else None
+        self.head = nn.Linear(d, cfg.action_dim)
         n = 3 * cfg.context_len
         self.register_buffer("causal", torch.tril(torch.ones(n, n, dtype=torch.bool)), persistent=False)
 
     def forward(self, rtg: torch.Tensor, latent: torch.Tensor, target: torch.Tensor, action: torch.Tensor,
-                mask: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, ...]:
+                mask: torch.Tensor) -> torch.Tensor:
         b, k, _ = rtg.shape
         pos = self.embed_t(torch.arange(k, device=rtg.device))[None]  # (1, K, C): window index, not episode step
         state = torch.cat([self.embed_latent(latent), self.embed_target(target)], dim=-1)
@@ -200,9 +186,4 @@ class DecisionTransformer(nn.Module):
         for blk in self.blocks:
             x = blk(x, bias)
         x = self.ln_f(x).reshape(b, k, 3, -1)[:, :, 1]  # the state tokens
-        if self.mode_head is None:
-            return torch.tanh(self.head(x))
-        actions = torch.tanh(self.head(x).reshape(b, k, self.cfg.action_modes, -1))
-        if self.cost_head is None:
-            return actions, self.mode_head(x)
-        return actions, self.mode_head(x), torch.sigmoid(self.cost_head(x))
+        return torch.tanh(self.head(x))

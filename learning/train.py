@@ -22,8 +22,7 @@ from torch.nn import functional as F
 from tqdm import tqdm
 
 from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
-from learning.dt_objective import chosen_action, cost_loss, dt_loss, init_dt_from
-from learning.hypothesis_cost import CostConfig, batch_costs, clearance_fields
+from learning.dt_objective import dt_loss, init_dt_from
 from learning.latents import encode_cached
 from learning.onpolicy_data import OnPolicyTrainConfig
 from learning.train_data import (
@@ -34,7 +33,6 @@ from learning.train_data import (
     map_res_m,
     split_by_world,
     window_inputs,
-    windows,
 )
 from planner.dt.card import ModelCard
 from planner.dt.normalization import Normalization, symmetries, transform_maps
@@ -63,12 +61,6 @@ class DTTrainConfig:
     warmup_steps: int = field(default=1000, metadata={"min": 0})
     grad_clip: float = field(default=0.25, metadata={"min": 0.0})
     val_every: int = field(default=500, metadata={"min": 1})
-    wta_eps: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
-    """With several action modes: each label trains its nearest mode with weight 1 − eps and every mode with eps,
-    so that no mode is left untrained (the relaxed winner-take-all)."""
-    mode_weight: float = field(default=0.01, metadata={"min": 0.0})
-    """Weight of the mode classifier's cross-entropy (its target: the nearest mode). The action MSE is ~5e-3 and
-    its gradients ~1e-2 per coefficient, the cross-entropy's ~1 per logit; 0.01 keeps them comparable."""
 
 
 @dataclass(frozen=True)
@@ -98,8 +90,6 @@ class TrainConfig:
     ae_train: AETrainConfig = field(default_factory=AETrainConfig)
     dt: DTConfig = field(default_factory=DTConfig)
     dt_train: DTTrainConfig = field(default_factory=DTTrainConfig)
-    cost: CostConfig = field(default_factory=CostConfig)
-    """The cost head's target and weight (``dt.cost_head``; learning/hypothesis_cost.py)."""
 
 
 def _save(path: Path, obj: dict[str, Any]) -> None:
@@ -196,15 +186,13 @@ def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
 
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
              cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray,
-             init: DecisionTransformer | None = None, fields: np.ndarray | None = None,
-             res_m: float = 0.1) -> tuple[DecisionTransformer, list[dict]]:
+             init: DecisionTransformer | None = None) -> tuple[DecisionTransformer, list[dict]]:
     """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label; from
-    ``init``'s weights if given (:func:`init_dt_from`). With a cost head, ``fields`` (each step's clearance
-    field, :func:`learning.hypothesis_cost.clearance_fields`) give each hypothesis's cost, its target."""
+    ``init``'s weights if given (:func:`init_dt_from`)."""
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
     if init is not None:
-        init_dt_from(model, init, cfg.seed)
+        init_dt_from(model, init)
     tc = cfg.dt_train
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / max(tc.warmup_steps, 1)))
@@ -214,25 +202,15 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         model.load_state_dict(state["model"]), opt.load_state_dict(state["opt"]), sched.load_state_dict(state["sched"])
         step, history = state["step"], state["history"]
     k = cfg.dt.context_len
-
-    def costs(pred: torch.Tensor, ends: np.ndarray, variant: np.ndarray) -> torch.Tensor:
-        idx = windows(data, ends, k)[0]
-        return torch.from_numpy(batch_costs(pred.detach().numpy(), data.target[idx], fields[idx], mats[variant],
-                                            norm, res_m, cfg.cost).astype(np.float32))
-
-    cost_of = costs if cfg.dt.cost_head else None
     bar = tqdm(total=tc.steps, initial=step, desc="phase 2: decision transformer", disable=not progress,
                file=sys.stderr)
     model.train()
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 2, step])
         ends = rng.choice(tr, tc.batch)
-        variant = rng.integers(0, len(mats), tc.batch)
-        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, variant, mats)
-        out = model(rtg, lat, tgt, shown, mask)
-        loss = dt_loss(out, act, w, tc.wta_eps, tc.mode_weight)
-        if cost_of is not None:
-            loss = loss + cfg.cost.weight * cost_loss(out[2], cost_of(out[0], ends, variant), mask)
+        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k,
+                                                       rng.integers(0, len(mats), tc.batch), mats)
+        loss = dt_loss(model(rtg, lat, tgt, shown, mask), act, w)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -241,7 +219,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
             history.append({"step": step, "train": loss.item(), "lr": sched.get_last_lr()[0],
-                            **_dt_val(model, data, latents, norm, va, k, cost_of)})
+                            **_dt_val(model, data, latents, norm, va, k)})
             bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
             model.train()
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
@@ -255,7 +233,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
 
 @torch.no_grad()
 def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, norm: Normalization,
-            va: np.ndarray, k: int, cost_of: Any = None) -> dict:
+            va: np.ndarray, k: int) -> dict:
     if len(va) == 0:
         return {}
     model.eval()
@@ -264,22 +242,8 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
         return {}
     ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
     rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k)
-    out = model(rtg, lat, tgt, shown, mask)
-    pred = chosen_action(out)
-    val = {"val": float(dt_loss(pred, act, w, 0.0, 0.0)),
-           "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
-    if not isinstance(out, torch.Tensor):  # the nearest mode's error, and how often the classifier picks it
-        err = ((out[0] - act[:, :, None]) ** 2).mean(-1)
-        val["val_nearest_mode"] = float(dt_loss(out, act, w, 0.0, 0.0))  # the winner's MSE alone
-        val["val_mode_hit"] = float((((err.argmin(-1) == out[1].argmax(-1)).float()) * w).sum() / w.sum())
-    if cost_of is not None:  # the cost head against the hypotheses' true costs, and what choosing by it buys
-        true = cost_of(out[0], ends, np.zeros(len(ends), int))
-        val["val_cost_mse"] = float(cost_loss(out[2], true, mask))
-        last = true[:, -1]
-        val["val_cost_of_cheapest"] = float(last.gather(1, out[2][:, -1].argmin(-1, keepdim=True)).mean())
-        val["val_cost_of_most_likely"] = float(last.gather(1, out[1][:, -1].argmax(-1, keepdim=True)).mean())
-        val["val_cost_best"] = float(last.min(-1).values.mean())
-    return val
+    pred = model(rtg, lat, tgt, shown, mask)
+    return {"val": float(dt_loss(pred, act, w)), "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
 
 
 def plot_losses(history: list[dict], title: str, path: Path) -> None:
@@ -367,8 +331,7 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
         norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
     elif not same_reward:  # another reward: its RTG is in other units
         norm = dataclasses.replace(norm, rtg_norm=fit_rtg_norm(data, tr[data.labelled(tr)], cfg.rtg_scale))
-    fields = clearance_fields(data.maps_bits, data.obs_shape, res_m, progress) if cfg.dt.cost_head else None
-    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init, fields, res_m)
+    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init)
     t2 = time.perf_counter()
     if ae_hist:
         plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")

@@ -6,11 +6,9 @@ state. The RTG can change at any step (an RC knob, a QGC parameter, a mid-flight
 training range are clamped, with one warning per new out-of-range request. A non-finite output gives no plan,
 so the fallback takes over.
 
-A several-mode model offers one plan per hypothesis, ranked by its own score (its learned cost per hypothesis,
-cheapest first, where the card has one; else how likely it finds each): the first that passes the safety gate's
-check flies, and is the model's own plan. The runtime is handed that check (``check``) and asks it
-of every plan it considers; where every one of the DT's plans is withheld it tries its retries and repair
-(``DTRuntimeConfig``). Every result says which of them gave the plan (``PlanResult``).
+The runtime is handed the safety gate's check (``check``) and asks it of every plan it considers: the DT's own plan
+flies if it passes; where it is withheld the runtime tries its retries and repair (``DTRuntimeConfig``). Every
+result says which of them gave the plan (``PlanResult``).
 """
 
 from __future__ import annotations
@@ -65,10 +63,6 @@ def _passes(traj: Trajectory, obs: Observation) -> None:
     """The check of a runtime without a gate: every plan passes (the loop that flies it still gates it)."""
     return None
 
-
-MODE_MIN_PROB = 0.05
-"""A several-mode model's hypotheses the model itself gives less probability than this are not flown: a mode
-trained on few labels answers anything (D32)."""
 
 RETRIED = ("too_fast", "vertical", "unseen", "unsafe")
 """The gate's reasons the retries and the repair answer (a non-finite answer is not retried)."""
@@ -128,8 +122,6 @@ class DTPlanner:
         the symmetry it is asked under (:meth:`_context`) when the DT is asked."""
         self._latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
-        self.last_mode = 0
-        """Which of the model's hypotheses, by its rank (0: the first it offers), gave the last plan that passed."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; a map seen before (hovering, a stale camera) reuses its latent."""
@@ -162,7 +154,6 @@ class DTPlanner:
 
     def plan(self, obs: Observation) -> PlanResult:
         t0 = time.perf_counter()
-        self.last_mode = 0
         o_map = obs.o_map  # the model's map; the plans are judged on the struck one
         if self.cfg.check_struck:
             obs = with_struck(obs)
@@ -243,25 +234,15 @@ class DTPlanner:
                           lambda tail: self._trajectory(tail.ravel(), obs), lambda t: self.check(t, obs) is None)
 
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
-        """The DT's answer to the context as it stands, checked: (its most likely plan that may fly, None), else
-        (its most likely plan, why not), or (None, 'non_finite')."""
-        plans = self._answers(obs, 0)
-        if plans is None:
-            return None, "non_finite"
-        first = None
-        for rank, traj in enumerate(plans):
-            reject = self.check(traj, obs)
-            if reject is None:
-                self.last_mode = rank
-                return traj, None
-            first = first or (traj, reject)
-        return first
+        """The DT's answer to the context as it stands, checked: (its plan, why it may not fly or None), or
+        (None, 'non_finite')."""
+        traj = self._answer(obs, 0)
+        return (None, "non_finite") if traj is None else (traj, self.check(traj, obs))
 
-    def _answers(self, obs: Observation, sym: int) -> list[Trajectory] | None:
-        """The DT's plans for the context seen under symmetry ``sym``: one per hypothesis (mode), most likely
-        first; None if the answer is not finite."""
-        modes = self._predict(self._context(sym))
-        return None if modes is None else [self._trajectory(self._action_back(m, sym), obs) for m in modes]
+    def _answer(self, obs: Observation, sym: int) -> Trajectory | None:
+        """The DT's plan for the context seen under symmetry ``sym``; None if its answer is not finite."""
+        pred = self._predict(self._context(sym))
+        return None if pred is None else self._trajectory(self._action_back(pred, sym), obs)
 
     def _context(self, sym: int) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """The DT's inputs (RTG, latent, normalized target) of each context step, seen under symmetry ``sym``."""
@@ -279,9 +260,10 @@ class DTPlanner:
         nearest the local target, or None."""
         best, best_d = None, np.inf
         for i in range(1, len(self._mats)):
-            passing = (t for t in self._answers(obs, i) or () if self.check(t, obs) is None)
-            traj = next(passing, None)  # this copy's most likely passing hypothesis
-            if traj is not None and (d := self._to_target(traj, obs)) < best_d:
+            traj = self._answer(obs, i)
+            if traj is None or self.check(traj, obs) is not None:
+                continue
+            if (d := self._to_target(traj, obs)) < best_d:
                 best, best_d = traj, d
         return best
 
@@ -292,9 +274,8 @@ class DTPlanner:
                                     - obs.local_target_ned_m))
 
     def _predict(self, ctx: list[tuple[float, np.ndarray, np.ndarray]]) -> np.ndarray | None:
-        """The DT's raw network actions (M, 9) for the newest step of ``ctx`` (:meth:`_context`), most likely
-        first (M = 1 for a one-mode model; a several-mode model's hypotheses under ``MODE_MIN_PROB`` left out, the
-        rest in the order of its cost head where it has one), or None if any is not finite."""
+        """The DT's network action (9,) for the newest step of ``ctx`` (:meth:`_context`), or None if it is not
+        finite."""
         k, n = self.k, len(ctx)
         rtg = np.zeros((1, k, 1), np.float32)
         lat = np.zeros((1, k, len(ctx[0][1])), np.float32)
@@ -305,14 +286,5 @@ class DTPlanner:
             j = k - n + i  # left padding: the newest step is always last
             rtg[0, j, 0], lat[0, j], tgt[0, j], mask[0, j] = r, z, t, 1.0
         out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})
-        modes = out[0][0, -1].reshape(-1, out[0].shape[-1])
-        if len(out) > 1:  # several hypotheses: in the order of the model's own score
-            logits = out[1][0, -1].astype(np.float64)
-            p = np.exp(logits - logits.max())
-            p /= p.sum()
-            order = np.argsort(-p, kind="stable")
-            order = order[(p[order] >= MODE_MIN_PROB) | (np.arange(len(p)) == 0)]
-            if len(out) > 2:  # the model's cost per hypothesis: the cheapest first
-                order = order[np.argsort(out[2][0, -1][order], kind="stable")]
-            modes = modes[order]
-        return modes if np.all(np.isfinite(modes)) else None
+        pred = out[0][0, -1]
+        return pred if np.all(np.isfinite(pred)) else None
