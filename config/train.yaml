@@ -43,5 +43,3 @@
 #   warmup_steps: 1000
 #   grad_clip: 0.25
 #   val_every: 500
-#   encoder_lr: 0.0           # > 0 (a fine-tune): the map encoder trains with the action loss (D69)
-#   encoder_anchor: 1.0       #   and its fresh latents' relative drift from the frozen ones costs this much

@@ -127,7 +127,7 @@ def _on_policy(args: argparse.Namespace, branch_steps: int) -> dict | None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from learning.train import ENCODER_LR_NEEDS_SOURCE, TrainConfig, train
+    from learning.train import TrainConfig, train
 
     data = [Path(d) for d in args.data]
     for d in data:
@@ -147,8 +147,6 @@ def cmd_train(args: argparse.Namespace) -> int:
         if not (init_from / "torch_weights.pt").exists():
             raise UsageError(f"--init-from {init_from}: no torch_weights.pt (a model directory made by "
                                   "`flightstack train`)")
-    if cfg.dt_train.encoder_lr > 0 and init_from is None:
-        raise UsageError(ENCODER_LR_NEEDS_SOURCE)
     cache = None if args.latent_cache is None else Path(args.latent_cache)
     if cache is not None:  # checked now, not after the encoding it would store
         check_out_dir(cache, "--latent-cache")

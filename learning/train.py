@@ -23,7 +23,6 @@ from tqdm import tqdm
 
 from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from learning.dt_objective import dt_loss, init_dt_from
-from learning.encoder_tune import anchor_loss, fresh_latents
 from learning.latents import encode_cached
 from learning.onpolicy_data import OnPolicyTrainConfig
 from learning.train_data import (
@@ -62,14 +61,6 @@ class DTTrainConfig:
     warmup_steps: int = field(default=1000, metadata={"min": 0})
     grad_clip: float = field(default=0.25, metadata={"min": 0.0})
     val_every: int = field(default=500, metadata={"min": 1})
-    encoder_lr: float = field(default=0.0, metadata={"min": 0.0})
-    """> 0 (with ``--init-from``): the map encoder trains with the action loss at this learning rate, through
-    each window's newest step (learning/encoder_tune.py, D69); 0: frozen, as phase 1 left it."""
-    encoder_anchor: float = field(default=1.0, metadata={"min": 0.0})
-    """With ``encoder_lr``: weight of the fresh latents' relative squared drift from the frozen ones."""
-
-
-ENCODER_LR_NEEDS_SOURCE = "dt_train.encoder_lr fine-tunes a trained encoder: give --init-from MODEL"
 
 
 @dataclass(frozen=True)
@@ -195,32 +186,21 @@ def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
 
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
              cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray,
-             init: DecisionTransformer | None = None,
-             enc: MapEncoder | None = None) -> tuple[DecisionTransformer, list[dict]]:
+             init: DecisionTransformer | None = None) -> tuple[DecisionTransformer, list[dict]]:
     """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label; from
-    ``init``'s weights if given (:func:`init_dt_from`). With ``dt_train.encoder_lr`` > 0, ``enc`` trains too
-    (learning/encoder_tune.py) and its state is checkpointed beside the DT's."""
+    ``init``'s weights if given (:func:`init_dt_from`)."""
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
     if init is not None:
         init_dt_from(model, init)
     tc = cfg.dt_train
-    tune = enc if tc.encoder_lr > 0 else None
-    groups = [{"params": list(model.parameters())}]
-    if tune is not None:
-        for p in tune.parameters():
-            p.requires_grad_(True)
-        tune.train()
-        groups.append({"params": list(tune.parameters()), "lr": tc.encoder_lr})
-    opt = torch.optim.AdamW(groups, lr=tc.lr, weight_decay=tc.weight_decay)
+    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / max(tc.warmup_steps, 1)))
     state = _load(ckpt)
     step, history = 0, []
     if state:
         model.load_state_dict(state["model"]), opt.load_state_dict(state["opt"]), sched.load_state_dict(state["sched"])
         step, history = state["step"], state["history"]
-        if tune is not None:
-            tune.load_state_dict(state["encoder"])
     k = cfg.dt.context_len
     bar = tqdm(total=tc.steps, initial=step, desc="phase 2: decision transformer", disable=not progress,
                file=sys.stderr)
@@ -228,14 +208,9 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 2, step])
         ends = rng.choice(tr, tc.batch)
-        variant = rng.integers(0, len(mats), tc.batch)
-        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, variant, mats)
-        extra = 0.0
-        if tune is not None:  # the newest step's map through the training encoder
-            z = fresh_latents(tune, data, ends, variant, mats)
-            extra = tc.encoder_anchor * anchor_loss(z, lat[:, -1])
-            lat = torch.cat([lat[:, :-1], z[:, None]], dim=1)
-        loss = dt_loss(model(rtg, lat, tgt, shown, mask), act, w) + extra
+        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k,
+                                                       rng.integers(0, len(mats), tc.batch), mats)
+        loss = dt_loss(model(rtg, lat, tgt, shown, mask), act, w)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -244,29 +219,21 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
             history.append({"step": step, "train": loss.item(), "lr": sched.get_last_lr()[0],
-                            **_dt_val(model, data, latents, norm, va, k, tune, mats)})
+                            **_dt_val(model, data, latents, norm, va, k)})
             bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
             model.train()
-            if tune is not None:
-                tune.train()
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
             _save(ckpt, {"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
-                         "step": step, "history": history,
-                         **({"encoder": tune.state_dict()} if tune is not None else {})})
+                         "step": step, "history": history})
         bar.update()
     bar.close()
     model.eval()
-    if tune is not None:
-        tune.eval()
-        for p in tune.parameters():
-            p.requires_grad_(False)
     return model, history
 
 
 @torch.no_grad()
 def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, norm: Normalization,
-            va: np.ndarray, k: int, enc: MapEncoder | None = None, mats: np.ndarray | None = None) -> dict:
-    """Validation on unseen worlds; with a training encoder ``enc``, each window's newest latent is its."""
+            va: np.ndarray, k: int) -> dict:
     if len(va) == 0:
         return {}
     model.eval()
@@ -275,14 +242,8 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
         return {}
     ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
     rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k)
-    out = {}
-    if enc is not None:
-        enc.eval()
-        z = fresh_latents(enc, data, ends, np.zeros(len(ends), int), mats)
-        out["val_anchor"] = float(anchor_loss(z, lat[:, -1]))
-        lat = torch.cat([lat[:, :-1], z[:, None]], dim=1)
     pred = model(rtg, lat, tgt, shown, mask)
-    return {"val": float(dt_loss(pred, act, w)), "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean()), **out}
+    return {"val": float(dt_loss(pred, act, w)), "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
 
 
 def plot_losses(history: list[dict], title: str, path: Path) -> None:
@@ -347,8 +308,6 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     ``latent_cache``: a folder that keeps the frozen encoder's latents between runs (learning/latents.py)."""
     from learning.export import export_model
 
-    if cfg.dt_train.encoder_lr > 0 and init_from is None:
-        raise ValueError(ENCODER_LR_NEEDS_SOURCE)
     set_cpu_mode(cfg)
     t0 = time.perf_counter()
     ckpt = out / "checkpoints"
@@ -372,7 +331,7 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
         norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
     elif not same_reward:  # another reward: its RTG is in other units
         norm = dataclasses.replace(norm, rtg_norm=fit_rtg_norm(data, tr[data.labelled(tr)], cfg.rtg_scale))
-    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init, enc)
+    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init)
     t2 = time.perf_counter()
     if ae_hist:
         plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")

@@ -57,36 +57,3 @@ def test_a_card_with_several_hypotheses_is_refused(model, tmp_path):
     data["action_modes"] = 1  # what older one-mode cards say
     (bad / "card.json").write_text(json.dumps(data))
     assert load_card(bad)["context_len"] == 4
-
-
-def test_the_encoder_may_train_with_the_action_loss(model, capsys):
-    """``dt_train.encoder_lr`` > 0: the encoder moves, the anchor keeps its latents near the frozen ones, the
-    export's parity holds, and the onboard runtime plans with it."""
-    from learning.export import load_torch_model
-    from planner.dt.policy import DTPlanner
-    from planner.observation import ObservationConfig, build_observation
-
-    root, data, out = model
-    cfg = root / "train_enc.yaml"
-    cfg.write_text((root / "train.yaml").read_text().replace("val_every: 8}", "val_every: 8, encoder_lr: 0.001}"))
-    tuned = root / "model_enc"
-    assert main(["train", "--data", str(data), "--out", str(tuned), "--config", str(cfg), "--init-from", str(out),
-                 "--no-progress"]) == 0
-    src_enc, _ = load_torch_model(out)
-    enc, _ = load_torch_model(tuned)
-    moved = [not torch.equal(a, b) for a, b in zip(src_enc.state_dict().values(), enc.state_dict().values(),
-                                                   strict=True)]
-    assert all(moved)  # every layer of the encoder learned
-    card = load_card(tuned)
-    parity = card["parity"]["dataset"]
-    assert parity["encoder_max_abs_err"] <= 1e-4 and parity["dt_max_abs_err"] <= 1e-4
-    log = json.loads((tuned / "train_log.json").read_text())["dt"]
-    assert all(0.0 <= h["val_anchor"] < 1.0 for h in log)  # the newest latent drifted, but not away
-    obs_cfg = ObservationConfig()
-    obs = build_observation(0.0, np.zeros(obs_cfg.shape, np.uint8), np.array([-3.9, -3.9, -1.9]),
-                            np.array([1.0, 1.0, -1.5]), np.zeros(3), np.zeros(3), np.array([20.0, 1.0, -1.5]), obs_cfg)
-    assert DTPlanner(tuned).plan(obs).trajectory is not None
-    capsys.readouterr()
-    assert main(["train", "--data", str(data), "--out", str(root / "model_enc_bad"), "--config", str(cfg),
-                 "--no-progress"]) == 2
-    assert "--init-from" in capsys.readouterr().err
