@@ -103,7 +103,7 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
             planner.plan(obs)
         planner.cfg = dataclasses.replace(normal, repair_clearance_m=normal.repair_clearance_m + 0.5)
         planner.check = strict
-        planner.forget_latents(symmetries=range(1, 8))  # the copies' latents: none kept from before
+        planner.forget_latents(syms=range(1, 8))  # the copies' latents: none kept from before
         t0 = time.perf_counter()
         withheld = planner.plan(dataclasses.replace(observations[i]))
         withheld_ms.append((time.perf_counter() - t0) * 1e3)

@@ -71,8 +71,7 @@ def brake(stamp_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, cfg
         reach = min(cfg.hold_reach_m, cfg.decel_m_s2 * t * t / _PEAK_ACC)
         straight = ends[-1]
         ends += [straight + np.array([dx, dy, 0.0]) for dx, dy in _rings((reach / 2.0, reach), 8)]
-    stops = [Trajectory.single(stamp_s, quintic.from_head_tail(
-        head, quintic.solve_boundary(head, end, np.zeros(3), np.zeros(3), t)), t, "brake") for end in ends]
+    stops = [_to_rest(stamp_s, head, end, t, "brake") for end in ends]
     if len(stops) == 1:
         return stops[0]
     ts = stamp_s + np.linspace(0.0, t, 12)
@@ -123,7 +122,14 @@ def _still_clear(current: Trajectory, stamp_s: float, cfg: FallbackConfig, clear
 _BACK_OFF_RINGS = 5
 _BACK_OFF_DIRECTIONS = 16
 _PEAK_ACC = 5.8
-"""A rest-to-rest quintic moving d in T peaks at 5.77 d / T^2."""
+"""A rest-to-rest quintic moving d in T peaks at 10 / sqrt(3) d / T^2 (5.77), rounded up: the moves and stops
+sized with it stay within ``decel_m_s2``."""
+
+
+def _to_rest(stamp_s: float, head: np.ndarray, end: np.ndarray, t: float, name: str) -> Trajectory:
+    """The quintic from ``head`` (a0..a2) that comes to rest at ``end`` after ``t`` seconds."""
+    tail = quintic.solve_boundary(head, end, np.zeros(3), np.zeros(3), t)
+    return Trajectory.single(stamp_s, quintic.from_head_tail(head, tail), t, name)
 
 
 def _rings(radii, n: int) -> np.ndarray:
@@ -153,9 +159,7 @@ def back_off(pos: np.ndarray, stamp_s: float, cfg: FallbackConfig, clearance: Cl
         if not clear[i] and (clear.any() or d[i] <= here + 1e-6):
             continue
         t = max(cfg.min_stop_s, float(np.sqrt(_PEAK_ACC * dist[i] / cfg.decel_m_s2)))
-        head = quintic.head_from_state(pos, np.zeros(3), np.zeros(3))
-        move = Trajectory.single(stamp_s, quintic.from_head_tail(
-            head, quintic.solve_boundary(head, cands[i], np.zeros(3), np.zeros(3), t)), t, "hold")
+        move = _to_rest(stamp_s, quintic.head_from_state(pos, np.zeros(3), np.zeros(3)), cands[i], t, "hold")
         if float(clearance(move.sample(stamp_s + np.linspace(0.0, t, 12))).min()) >= here - 1e-6:
             return move
     return None

@@ -131,11 +131,11 @@ class DTPlanner:
         self._last_map = key
         return self._latent(0, key, o_map)
 
-    def forget_latents(self, o_map: np.ndarray | None = None, symmetries: range = range(8)) -> None:
-        """Drop the cached latents of ``o_map`` (None: of every map) under ``symmetries``: the next step encodes
-        them again, as it would a new camera map (benchmarks time that)."""
+    def forget_latents(self, o_map: np.ndarray | None = None, syms: range = range(8)) -> None:
+        """Drop the cached latents of ``o_map`` (None: of every map) under the symmetries ``syms``: the next step
+        encodes them again, as it would a new camera map (benchmarks time that)."""
         key = None if o_map is None else np.packbits(o_map.astype(bool)).tobytes()
-        for cached in [c for c in self._latents if c[0] in symmetries and (key is None or c[1] == key)]:
+        for cached in [c for c in self._latents if c[0] in syms and (key is None or c[1] == key)]:
             del self._latents[cached]
 
     def _latent(self, sym: int, key: bytes, grid: np.ndarray | None = None) -> np.ndarray:

@@ -311,7 +311,7 @@ def test_a_map_seen_before_reuses_its_latent_until_it_is_forgotten(model):
     assert enc.calls == 1  # EMPTY's latent came from before the stand-in; the wall's was new
     p._latent(3, np.packbits(wall.astype(bool)).tobytes(), wall)  # a copy's latent (symmetry 3)
     assert enc.calls == 2
-    p.forget_latents(symmetries=range(1, 8))  # the copies' latents only
+    p.forget_latents(syms=range(1, 8))  # the copies' latents only
     p.encode(wall)
     assert enc.calls == 2
     p._latent(3, np.packbits(wall.astype(bool)).tobytes(), wall)
