@@ -236,3 +236,30 @@ def test_frames_seen_from_the_truth_land_where_the_estimate_says_the_vehicle_is(
         return float(np.mean(origin[1] + (cells[:, 1] + 0.5) * obs.res_m))
 
     assert abs(occupied_east(offset) - occupied_east(np.zeros(3)) - 0.3) < 0.05
+
+
+def test_the_oracle_registers_the_world_at_the_estimate_as_the_camera_does():
+    """Perfect perception, not a perfect prior map: with the estimate 0.3 m east of the truth the oracle's obstacles
+    lie 0.3 m east of where they stand, so they are where they are relative to the vehicle, and the window agrees
+    with the camera's cell for cell where the camera has seen."""
+    world = _world([cylinder((3.5, 0.0), 0.4, 4.0)])
+    obs = ObservationConfig()
+    truth = _state([0.0, 0.0, -1.5])
+    est = _state([0.0, 0.3, -1.5])
+    oracle = OracleSensing(world, obs)
+    exact, origin0 = oracle.window(truth)
+    shifted, origin = oracle.window(est, truth)
+    cells0, cells = np.argwhere(exact.astype(bool)), np.argwhere(shifted.astype(bool))
+    east0 = np.mean(origin0[1] + (cells0[:, 1] + 0.5) * obs.res_m)
+    east = np.mean(origin[1] + (cells[:, 1] + 0.5) * obs.res_m)
+    assert abs(east - east0 - 0.3) < 0.05
+    # Relative to the estimate, the obstacle stands where it stands relative to the truth.
+    assert abs((east - est.pos_ned_m[1]) - (east0 - truth.pos_ned_m[1])) < 0.05
+    # Without a truth the estimate is the truth.
+    np.testing.assert_array_equal(oracle.window(truth, None)[0], exact)
+    camera = CameraSensing(world, obs)
+    camera.reset()
+    for k in range(3):
+        cam, _ = camera.window(_state(est.pos_ned_m, 0.0, 0.5 * k), _state(truth.pos_ned_m, 0.0, 0.5 * k))
+    seen = cam.astype(bool)
+    assert seen.sum() > 20 and (seen & ~ndimage.binary_dilation(shifted.astype(bool))).sum() == 0
