@@ -170,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from flightstack.config_cmd import cmd_config
-    from flightstack.learn_cmds import cmd_collect, cmd_train
+    from flightstack.learn_cmds import cmd_collect, cmd_probe, cmd_train
     from flightstack.sim_cmds import cmd_fit_dynamics
     from flightstack.vehicle_cmd import cmd_vehicle
 
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     from flightstack.sim_cmds import cmd_reliability, cmd_run
 
     handlers = {"eval": cmd_eval, "sim": cmd_sim, "run": cmd_run, "bench": cmd_bench, "collect": cmd_collect,
-                "train": cmd_train, "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle,
+                "train": cmd_train, "probe": cmd_probe, "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle,
                 "config": cmd_config, "reliability": cmd_reliability,
                 "replay": cmd_replay}
     try:

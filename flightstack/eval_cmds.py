@@ -6,12 +6,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 from pathlib import Path
 from typing import Any
 
-from flightstack.usage import UsageError, check_out_dir, parse_rtg_switch, parse_rtgs, parse_speeds
+from flightstack.usage import UsageError, check_out_dir, command_line, parse_rtg_switch, parse_rtgs, parse_speeds
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS_ROWS = 6
@@ -23,11 +21,6 @@ RESULTS_SWITCH_S = 15.0
 
 def _csv(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
-
-
-def _command(args: argparse.Namespace) -> str:
-    """The command line as typed, for the files a run writes."""
-    return "flightstack " + " ".join(shlex.quote(a) for a in getattr(args, "argv", sys.argv[1:]))
 
 
 def _shown(path: Path | str) -> str:
@@ -129,7 +122,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if speeds and "straight" not in planners:
         raise UsageError("--straight-speeds: only applies to the straight baseline (add straight to --planners)")
     results = run_eval(planners, suites, args.episodes, args.seed, out, args.workers, args.sensing, sim, pcfg,
-                       command=_command(args), progress=not args.no_progress, dt=dt, straight_speeds=speeds,
+                       command=command_line(args), progress=not args.no_progress, dt=dt, straight_speeds=speeds,
                        resume=args.resume)
     print((out / "table.md").read_text())
     for name, path in (("results", "results.json"), ("table", "table.md"), ("episodes", "episodes"),
@@ -155,7 +148,7 @@ def _sim_summary(args: argparse.Namespace, results: dict[str, Any], out: Path, d
         "planner": ep["label"], "rtg": ep["rtg"], "rtg_switch": switch,
         "model": _shown(dt.model_dir) if dt.model_dir else None,
         "suite": args.suite, "seed": args.seed, "sensing": args.sensing, "dynamics": args.dynamics or "the sim YAML's",
-        "command": _command(args),
+        "command": command_line(args),
         "files": {"summary": str(out / "summary.json"), "results": str(out / "results.json"),
                   "table": str(out / "table.md"),
                   "episode": str(out / ep["episode_file"]),
@@ -170,7 +163,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from flightstack.sim_cmds import cmd_sim_mavlink
 
         dt = _dt_options(args, [args.planner], one_rtg=True, hint=" (or fly an expert: --planner medial)")
-        return cmd_sim_mavlink(args, dt, _sim_config(args), _command(args),
+        return cmd_sim_mavlink(args, dt, _sim_config(args), command_line(args),
                                _shown(dt.model_dir) if dt.model_dir else None)
     if args.vehicle is not None:
         raise UsageError("--vehicle: the in-process loop (--fast) flies no MAVLink vehicle; leave out --fast")
@@ -186,7 +179,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out_dir(out)
     results = run_eval([args.planner], [args.suite], 1, args.seed, out, 1, args.sensing, sim, pcfg,
-                       command=_command(args), progress=False, dt=dt)
+                       command=command_line(args), progress=False, dt=dt)
     summary = _sim_summary(args, results, out, dt)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps({k: v for k, v in summary.items() if k not in ("files", "command")}, indent=2))

@@ -1,4 +1,4 @@
-"""`flightstack collect` and `flightstack train`: the learned planner's data and training commands."""
+"""`flightstack collect`, `train` and `probe`: the learned planner's data, training and latent-probe commands."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from core.config import CONFIG_DIR, load
-from flightstack.usage import UsageError, check_out_dir
+from flightstack.usage import UsageError, check_out_dir, command_line
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -51,6 +51,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     help="keep the frozen encoder's map latents here and reuse them in later runs (fine-tunes on "
                          "the same data skip most of their encoding; ~4 KB per distinct map)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    pr = sub.add_parser("probe", help="does a model's map latent say where the obstacles are? (linear probe, JSON)")
+    pr.add_argument("--model", required=True, metavar="DIR", help="model directory (its torch_weights.pt)")
+    pr.add_argument("--data", required=True, action="append", metavar="DIR", help="data directory; repeatable")
+    pr.add_argument("--steps", type=int, default=20000, help="steps sampled, a fifth of them from unseen worlds")
+    pr.add_argument("--seed", type=int, default=0, help="which worlds are unseen, which steps are sampled")
+    pr.add_argument("--out", default=None, metavar="FILE", help="also write the report here")
 
 
 HELD_OUT_SEED_MIN = 900_000
@@ -124,6 +130,27 @@ def _on_policy(args: argparse.Namespace, branch_steps: int) -> dict | None:
         raise UsageError(f"--on-policy-rtg: LO must not exceed HI, got {lo},{hi}")
     return {"model": str(Path(args.on_policy)), "onnx_sha256": card["onnx_sha256"], "rtg": [lo, hi],
             "branch_steps": branch_steps}
+
+
+def cmd_probe(args: argparse.Namespace) -> int:
+    from learning.probe import probe
+    from learning.train_data import load_many, map_res_m
+
+    data = [Path(d) for d in args.data]
+    for d in data:
+        if not (d / "manifest.json").exists():
+            raise UsageError(f"--data {d}: no manifest.json (make one with `flightstack collect`)")
+    if not (Path(args.model) / "torch_weights.pt").exists():
+        raise UsageError(f"--model {args.model}: no torch_weights.pt (a model directory made by `flightstack train`)")
+    if args.steps < 10:
+        raise UsageError(f"--steps: at least 10, got {args.steps}")
+    report = probe(Path(args.model), load_many(data, None), map_res_m(data), args.steps, seed=args.seed)
+    report["command"] = command_line(args)
+    text = json.dumps(report, indent=2)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    print(text)
+    return 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:

@@ -1,11 +1,19 @@
-"""Command-line usage errors, the output-directory check and the RTG list and switch parsers shared by every
-command."""
+"""Command-line usage errors, the output-directory check, the RTG list and switch parsers and the recorded command
+line, shared by every command."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
+import shlex
+import sys
 from pathlib import Path
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """The command line as typed, for the files a run writes."""
+    return "flightstack " + " ".join(shlex.quote(a) for a in getattr(args, "argv", sys.argv[1:]))
 
 
 class UsageError(Exception):
