@@ -2,7 +2,8 @@
 
 The DT sees each map only through its encoder's latent. The probe fits ridge regressions from the latent to what a
 planner needs from the map — the free distance along 16 horizontal rays from the vehicle and its clearance — on
-the steps of some worlds, and scores them (R²) on the steps of others. Beside it, the same probe on the map itself
+the steps of some worlds, and scores them (R²) on the steps of others; a small MLP beside each ridge tells whether
+the features hold the targets at all, not only linearly. Beside it, the same probe on the map itself
 (occupancy over the window's height, average-pooled) and on the latent of an untrained encoder of the same shape:
 a trained latent that reads no better than an untrained one has learned nothing a planner could use from
 reconstruction (docs/decisions.md D71). Training tooling: imports torch.
@@ -72,6 +73,30 @@ def ridge_r2(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, y_test: n
     return r2(x_test, y_test, solve(x_fit, y_fit, lam)), lam
 
 
+def mlp_r2(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, y_test: np.ndarray, seed: int = 0,
+           steps: int = 3000, hidden: int = 256) -> np.ndarray:
+    """R² per target column on the test rows of a two-hidden-layer MLP fit on the fit rows (Adam, standardized
+    features and targets): whether the features hold the targets at all, not only linearly."""
+    mu, sd = x_fit.mean(0), x_fit.std(0) + 1e-6
+    ym, ys = y_fit.mean(0), y_fit.std(0) + 1e-6
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(torch.nn.Linear(x_fit.shape[1], hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, hidden),
+                              torch.nn.ReLU(), torch.nn.Linear(hidden, y_fit.shape[1]))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-4)
+    x = torch.from_numpy(((x_fit - mu) / sd).astype(np.float32))
+    y = torch.from_numpy(((y_fit - ym) / ys).astype(np.float32))
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        b = torch.from_numpy(rng.integers(0, len(x), 256))
+        loss = ((net(x[b]) - y[b]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        pred = net(torch.from_numpy(((x_test - mu) / sd).astype(np.float32))).numpy() * ys + ym
+    return 1.0 - ((pred - y_test) ** 2).sum(0) / np.maximum(((y_test - y_test.mean(0)) ** 2).sum(0), 1e-12)
+
+
 @torch.no_grad()
 def _encode(enc: MapEncoder, maps: np.ndarray, batch: int = 256) -> np.ndarray:
     return np.concatenate([enc(torch.from_numpy(maps[a:a + batch])).numpy() for a in range(0, len(maps), batch)])
@@ -107,8 +132,11 @@ def probe(model_dir: Path, data: StepData, res_m: float, n_steps: int = 20000, v
             feats.setdefault(name, []).append(f())
     for name, (x_fit, x_test) in feats.items():
         r2, lam = ridge_r2(x_fit, targets[0], x_test, targets[1])
+        r2_mlp = mlp_r2(x_fit, targets[0], x_test, targets[1], seed)
         rows[name] = {"features": int(x_fit.shape[1]), "lambda": lam, "r2_rays": round(float(r2[:N_RAYS].mean()), 4),
-                      "r2_clearance": round(float(r2[N_RAYS]), 4)}
+                      "r2_clearance": round(float(r2[N_RAYS]), 4),
+                      "mlp_r2_rays": round(float(r2_mlp[:N_RAYS].mean()), 4),
+                      "mlp_r2_clearance": round(float(r2_mlp[N_RAYS]), 4)}
     y = targets[1]
     return {"model": str(model_dir), "data_digest": data.digest, "steps_fit": len(fit_idx), "steps_test": len(test_idx),
             "seed": seed, "reach_m": reach_m, "clear_cap_m": clear_cap_m,

@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from flightstack.cli import main
-from learning.probe import N_RAYS, obstacle_targets, pooled, ridge_r2
+from learning.probe import N_RAYS, mlp_r2, obstacle_targets, pooled, ridge_r2
 
 
 def test_the_targets_are_the_free_distance_along_each_ray_and_the_clearance():
@@ -55,6 +55,17 @@ def test_the_command_reports_each_feature_set(model, tmp_path, capsys):
     assert report["steps_fit"] > 0 and report["steps_test"] > 0
     assert report["command"].startswith("flightstack probe --model")
     for row in report["rows"].values():
-        assert np.isfinite(row["r2_rays"]) and np.isfinite(row["r2_clearance"])
+        assert all(np.isfinite(row[k]) for k in ("r2_rays", "r2_clearance", "mlp_r2_rays", "mlp_r2_clearance"))
     assert main(["probe", "--model", str(tmp_path), "--data", str(data)]) == 2
     assert "no torch_weights.pt" in capsys.readouterr().err
+
+
+def test_the_mlp_reads_what_is_there_but_not_linear():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(3000, 8))
+    y = np.abs(x[:, :1]) + 0.02 * rng.normal(size=(3000, 1))  # no linear part at all
+    lin, _ = ridge_r2(x[:2400], y[:2400], x[2400:], y[2400:])
+    mlp = mlp_r2(x[:2400], y[:2400], x[2400:], y[2400:], steps=1500)
+    assert lin[0] < 0.05 and mlp[0] > 0.8
+    noise = rng.normal(size=(3000, 1))
+    assert mlp_r2(x[:2400], noise[:2400], x[2400:], noise[2400:], steps=300)[0] < 0.1
