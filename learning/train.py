@@ -22,6 +22,7 @@ from torch.nn import functional as F
 from tqdm import tqdm
 
 from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
+from learning.clearance_loss import Clearance, distance_fields
 from learning.dt_objective import dt_loss, init_dt_from
 from learning.latents import encode_cached
 from learning.onpolicy_data import OnPolicyTrainConfig
@@ -61,6 +62,10 @@ class DTTrainConfig:
     warmup_steps: int = field(default=1000, metadata={"min": 0})
     grad_clip: float = field(default=0.25, metadata={"min": 0.0})
     val_every: int = field(default=500, metadata={"min": 1})
+    clearance_weight: float = field(default=0.0, metadata={"min": 0.0})
+    """Weight of the clearance loss (learning/clearance_loss.py, D72): predicted plans nearer an obstacle of the
+    step's map than ``clearance_margin_m`` cost; 0 = off."""
+    clearance_margin_m: float = field(default=0.35, metadata={"min": 0.01})
 
 
 @dataclass(frozen=True)
@@ -186,9 +191,11 @@ def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
 
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
              cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray,
-             init: DecisionTransformer | None = None) -> tuple[DecisionTransformer, list[dict]]:
+             init: DecisionTransformer | None = None, fields: np.ndarray | None = None,
+             res_m: float = 0.1) -> tuple[DecisionTransformer, list[dict]]:
     """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label; from
-    ``init``'s weights if given (:func:`init_dt_from`)."""
+    ``init``'s weights if given (:func:`init_dt_from`). With ``fields`` (the steps' distance fields) the clearance
+    loss is added over every real step (``dt_train.clearance_weight``)."""
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
     if init is not None:
@@ -202,15 +209,19 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         model.load_state_dict(state["model"]), opt.load_state_dict(state["opt"]), sched.load_state_dict(state["sched"])
         step, history = state["step"], state["history"]
     k = cfg.dt.context_len
+    clear = None if fields is None else Clearance(norm, res_m, tc.clearance_margin_m, data, fields, mats)
     bar = tqdm(total=tc.steps, initial=step, desc="phase 2: decision transformer", disable=not progress,
                file=sys.stderr)
     model.train()
     while step < tc.steps:
         rng = np.random.default_rng([cfg.seed, 2, step])
         ends = rng.choice(tr, tc.batch)
-        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k,
-                                                       rng.integers(0, len(mats), tc.batch), mats)
-        loss = dt_loss(model(rtg, lat, tgt, shown, mask), act, w)
+        variant = rng.integers(0, len(mats), tc.batch)
+        rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, variant, mats)
+        out = model(rtg, lat, tgt, shown, mask)
+        loss = dt_loss(out, act, w)
+        if clear is not None:
+            loss = loss + tc.clearance_weight * clear.loss(out, ends, variant, mask)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -219,7 +230,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
             history.append({"step": step, "train": loss.item(), "lr": sched.get_last_lr()[0],
-                            **_dt_val(model, data, latents, norm, va, k)})
+                            **_dt_val(model, data, latents, norm, va, k, clear)})
             bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
             model.train()
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
@@ -233,7 +244,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
 
 @torch.no_grad()
 def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, norm: Normalization,
-            va: np.ndarray, k: int) -> dict:
+            va: np.ndarray, k: int, clear: Clearance | None = None) -> dict:
     if len(va) == 0:
         return {}
     model.eval()
@@ -243,7 +254,10 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
     ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
     rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k)
     pred = model(rtg, lat, tgt, shown, mask)
-    return {"val": float(dt_loss(pred, act, w)), "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
+    out = {"val": float(dt_loss(pred, act, w)), "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
+    if clear is not None:
+        out.update(clear.report(pred, act, ends, mask))
+    return out
 
 
 def plot_losses(history: list[dict], title: str, path: Path) -> None:
@@ -331,7 +345,8 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
         norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
     elif not same_reward:  # another reward: its RTG is in other units
         norm = dataclasses.replace(norm, rtg_norm=fit_rtg_norm(data, tr[data.labelled(tr)], cfg.rtg_scale))
-    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init)
+    fields = distance_fields(data, res_m, progress=progress) if cfg.dt_train.clearance_weight > 0 else None
+    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init, fields, res_m)
     t2 = time.perf_counter()
     if ae_hist:
         plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")
