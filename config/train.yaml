@@ -43,3 +43,5 @@
 #   warmup_steps: 1000
 #   grad_clip: 0.25
 #   val_every: 500
+#   clearance_weight: 0.0     # > 0: predicted plans nearer an obstacle of the step's map than the margin cost (D72)
+#   clearance_margin_m: 0.35
