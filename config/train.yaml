@@ -44,4 +44,4 @@
 #   grad_clip: 0.25
 #   val_every: 500
 #   clearance_weight: 0.0     # > 0: predicted plans nearer an obstacle of the step's map than the margin cost (D72)
-#   clearance_margin_m: 0.35
+#   clearance_margin_m: 0.5    # the radius + the p99 clearance PX4's tracking costs (D72: 0.35 let plans creep)

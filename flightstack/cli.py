@@ -182,9 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     from flightstack.sim_cmds import cmd_reliability, cmd_run
 
     handlers = {"eval": cmd_eval, "sim": cmd_sim, "run": cmd_run, "bench": cmd_bench, "collect": cmd_collect,
-                "train": cmd_train, "probe": cmd_probe, "results": cmd_results, "fit-dynamics": cmd_fit_dynamics, "vehicle": cmd_vehicle,
-                "config": cmd_config, "reliability": cmd_reliability,
-                "replay": cmd_replay}
+                "train": cmd_train, "probe": cmd_probe, "results": cmd_results, "fit-dynamics": cmd_fit_dynamics,
+                "vehicle": cmd_vehicle, "config": cmd_config, "reliability": cmd_reliability, "replay": cmd_replay}
     try:
         return handlers[args.cmd](args)
     except (UsageError, ConfigError) as exc:

@@ -51,7 +51,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     help="keep the frozen encoder's map latents here and reuse them in later runs (fine-tunes on "
                          "the same data skip most of their encoding; ~4 KB per distinct map)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    pr = sub.add_parser("probe", help="does a model's map latent say where the obstacles are? (linear probe, JSON)")
+    pr = sub.add_parser("probe", help="does a model's map latent say where the obstacles are? (ridge and MLP "
+                                      "probes, JSON)")
     pr.add_argument("--model", required=True, metavar="DIR", help="model directory (its torch_weights.pt)")
     pr.add_argument("--data", required=True, action="append", metavar="DIR", help="data directory; repeatable")
     pr.add_argument("--steps", type=int, default=20000, help="steps sampled, a fifth of them from unseen worlds")

@@ -30,7 +30,7 @@ def obstacle_targets(occ2d: np.ndarray, res_m: float, reach_m: float, clear_cap_
     """(N, N_RAYS + 1): each map's free distance from the window centre along ``N_RAYS`` horizontal rays (capped at
     ``reach_m``) and its clearance (distance to the nearest occupied cell centre, capped at ``clear_cap_m``).
     ``occ2d`` (N, X, Y) bool: occupied at any height of the window."""
-    n, nx, ny = occ2d.shape
+    _, nx, ny = occ2d.shape
     s = np.arange(1, int(reach_m / RAY_STEP_M) + 1) * RAY_STEP_M
     ang = np.arange(N_RAYS) * 2 * np.pi / N_RAYS
     ix = np.clip(np.floor(nx / 2 + np.cos(ang)[:, None] * s / res_m).astype(int), 0, nx - 1)
@@ -125,11 +125,11 @@ def probe(model_dir: Path, data: StepData, res_m: float, n_steps: int = 20000, v
         maps = data.maps(idx)
         occ2d = maps.max(axis=3) > 0.5
         targets.append(obstacle_targets(occ2d, res_m, reach_m, clear_cap_m))
-        for name, f in (("latent (the model's encoder)", lambda: _encode(enc, maps)),
-                        ("latent (an untrained encoder)", lambda: _encode(untrained, maps)),
-                        ("map pooled 1 m", lambda: pooled(occ2d, max(round(1.0 / res_m), 1))),
-                        ("map pooled 0.5 m", lambda: pooled(occ2d, max(round(0.5 / res_m), 1)))):
-            feats.setdefault(name, []).append(f())
+        for name, f in (("latent (the model's encoder)", _encode(enc, maps)),
+                        ("latent (an untrained encoder)", _encode(untrained, maps)),
+                        ("map pooled 1 m", pooled(occ2d, max(round(1.0 / res_m), 1))),
+                        ("map pooled 0.5 m", pooled(occ2d, max(round(0.5 / res_m), 1)))):
+            feats.setdefault(name, []).append(f)
     for name, (x_fit, x_test) in feats.items():
         r2, lam = ridge_r2(x_fit, targets[0], x_test, targets[1])
         r2_mlp = mlp_r2(x_fit, targets[0], x_test, targets[1], seed)

@@ -21,8 +21,8 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
-from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from learning.clearance_loss import Clearance, distance_fields
+from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from learning.dt_objective import dt_loss, init_dt_from
 from learning.latents import encode_cached
 from learning.onpolicy_data import OnPolicyTrainConfig
@@ -65,7 +65,9 @@ class DTTrainConfig:
     clearance_weight: float = field(default=0.0, metadata={"min": 0.0})
     """Weight of the clearance loss (learning/clearance_loss.py, D72): predicted plans nearer an obstacle of the
     step's map than ``clearance_margin_m`` cost; 0 = off."""
-    clearance_margin_m: float = field(default=0.35, metadata={"min": 0.01})
+    clearance_margin_m: float = field(default=0.5, metadata={"min": 0.01})
+    """The vehicle's radius plus the p99 clearance PX4's tracking costs (0.243 m, D59); 0.35 (the gate's floor and
+    half a cell) let the model's plans creep along obstacles (D72)."""
 
 
 @dataclass(frozen=True)
