@@ -66,7 +66,10 @@ class _Ahead:
     def __init__(self, norm, to=(1.0, 0.0, 0.0)):
         head = quintic.head_from_state(np.zeros(3), np.zeros(3), np.zeros(3))
         tail = quintic.solve_boundary(head, np.asarray(to, float), np.zeros(3), np.zeros(3), 2.0)
-        self.action = norm.action_in(tail.reshape(-1))
+        # in network units, unclipped: the tiny model's action range comes from four flights and need not hold a
+        # 1 m move (action_in clips to it); the runtime does not clip what the network answers
+        scale = np.tile(quintic.tail_scale(norm.horizon_s, norm.action_length_m), 3)
+        self.action = (tail.reshape(-1) * scale / norm.action_scale).astype(np.float32)
 
     def run(self, _names, feeds):
         return [np.broadcast_to(self.action, feeds["action"].shape).astype(np.float32)]
