@@ -57,10 +57,7 @@ class Clearance:
 
     def __init__(self, norm: Normalization, res_m: float, margin_m: float, data: StepData, fields: np.ndarray,
                  mats: np.ndarray, check_s: float = 1.5):
-        from planner import quintic
-
-        scale = np.tile(quintic.tail_scale(norm.horizon_s, norm.action_length_m), 3)
-        self.to_raw = torch.from_numpy((norm.action_scale / scale).astype(np.float32))
+        self.to_raw = torch.from_numpy(norm.raw_per_net.astype(np.float32))
         self.t = torch.linspace(norm.horizon_s / PLAN_POINTS, norm.horizon_s, PLAN_POINTS)
         self.early = self.t <= check_s + 1e-6
         self.res_m, self.margin = res_m, margin_m

@@ -34,9 +34,13 @@ class Normalization:
         scale = np.tile(quintic.tail_scale(self.horizon_s, self.action_length_m), 3)
         return np.clip(action * scale / self.action_scale, -0.999, 0.999).astype(np.float32)
 
+    @property
+    def raw_per_net(self) -> np.ndarray:
+        """(9,) raw coefficient per network unit, unclipped (what :meth:`action_out` multiplies by)."""
+        return self.action_scale / np.tile(quintic.tail_scale(self.horizon_s, self.action_length_m), 3)
+
     def action_out(self, net: np.ndarray) -> np.ndarray:
-        scale = np.tile(quintic.tail_scale(self.horizon_s, self.action_length_m), 3)
-        return np.asarray(net, dtype=np.float64) * self.action_scale / scale
+        return np.asarray(net, dtype=np.float64) * self.raw_per_net
 
     def rtg_in(self, rtg_user: np.ndarray | float) -> np.ndarray:
         return (np.asarray(rtg_user, dtype=np.float32) / self.rtg_norm).astype(np.float32)

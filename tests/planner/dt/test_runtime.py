@@ -68,8 +68,7 @@ class _Ahead:
         tail = quintic.solve_boundary(head, np.asarray(to, float), np.zeros(3), np.zeros(3), 2.0)
         # in network units, unclipped: the tiny model's action range comes from four flights and need not hold a
         # 1 m move (action_in clips to it); the runtime does not clip what the network answers
-        scale = np.tile(quintic.tail_scale(norm.horizon_s, norm.action_length_m), 3)
-        self.action = (tail.reshape(-1) * scale / norm.action_scale).astype(np.float32)
+        self.action = (tail.reshape(-1) / norm.raw_per_net).astype(np.float32)
 
     def run(self, _names, feeds):
         return [np.broadcast_to(self.action, feeds["action"].shape).astype(np.float32)]
