@@ -26,6 +26,11 @@ hold, leave offboard, then PX4 Hold / Land / Return), beats the loop guard (a th
 itself when the event loop hangs) and sends systemd ``WATCHDOG=1`` while everything it watches is fresh. Before
 arming, the DT model is checked against its card and the runtime, and the goal against the fence.
 
+Heap: once the planner is loaded and the link is up, what start-up made (modules, the model, the configs: about a
+hundred thousand objects) is collected once and frozen out of Python's cyclic collector (:func:`freeze_start_up`).
+A full collection holds the GIL, so every thread stops while it scans the heap; unfrozen, one of them held the loop
+for 124-157 ms on a loaded 2-core machine (docs/decisions.md D74), past the setpoint watchdog's 0.1 s.
+
 systemd (Type=notify): ``READY=1`` once the vehicle link and the ground-station services are up (CONNECTED) —
 not at READY, which waits for PX4's health and a GPS fix for as long as that takes and must not fail the unit's
 start; ``STATUS=<mode>: <cause>`` at every transition; ``STOPPING=1`` on the way out.
@@ -53,6 +58,7 @@ from control.params import (
 from control.rc_knob import KnobReading, RCKnob
 from control.streamer import SetpointStreamer
 from core.aio import cancel_all
+from core.heap import freeze_start_up
 from flightstack.app_flight import FlightMixin
 from flightstack.app_gcs import GroundStationMixin
 from flightstack.app_record import RecordingMixin
@@ -217,6 +223,7 @@ class FlightApp(FlightMixin, SafetyMixin, GroundStationMixin, RecordingMixin, St
     async def _mission(self) -> None:
         cfg = self.cfg
         await self._boot()
+        self.report.heap_frozen = freeze_start_up()
         self._record_config()
         self._to(Mode.CONNECTED, f"vehicle on {cfg.link.url}")
         await self._ground_station()

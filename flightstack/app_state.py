@@ -62,11 +62,14 @@ class AppReport:
     """Plan steps whose plan the gate passed and the geofence refused (also in ``gated_steps``)."""
     fence_breaches: int = 0
     prearm_refusals: int = 0
+    """Starts refused before arming (the model, or a goal outside the geofence)."""
     planner_errors: int = 0
     """Plan steps whose planner raised (the fallback flew)."""
     camera_errors: int = 0
     """Frame reads that raised (a camera gone)."""
     fallback_at_s: list[float] = field(default_factory=list)
     """When each plan step that left the fallback flying was decided (seconds since the start)."""
+    heap_frozen: int = 0
+    """Objects start-up left that the cyclic collector no longer scans (core.heap.freeze_start_up)."""
     gps_losses: int = 0
-    """Starts refused before arming (the model, or a goal outside the geofence)."""
+    """Times the GPS fix was lost while flying offboard (the flight then lands)."""
