@@ -104,3 +104,30 @@ def test_the_term_is_refused_on_data_without_observed_columns(model, tmp_path, c
     code = main(["train", "--data", str(data), "--out", str(tmp_path / "m"), "--config", str(cfg), "--init-from",
                  str(out), "--no-progress"])
     assert code == EXIT_USAGE and "seen_bits" in capsys.readouterr().err
+
+
+def _write_dir(root, known):
+    """A data directory of one expert flight of three steps, its observations' ``o_known`` ``known``."""
+    from learning.dataset import TRAJ_DIR, build_manifest, write_bytes_atomic
+
+    meta = {"suite": "grid", "world_seed": 1, "expert": "medial", "outcome": "goal", "obs_shape": list(SHAPE),
+            "horizon_s": 2.0, "goal_ned_m": [10.0, 0.0, 0.0]}
+    rec = step_record(meta, [_obs(known) for _ in range(3)], np.zeros((3, 9)))
+    (root / TRAJ_DIR).mkdir(parents=True)
+    write_bytes_atomic(root / TRAJ_DIR / "000000-grid-1-medial.npz", encode(rec))
+    build_manifest(root, {})
+    return root
+
+
+def test_training_data_carries_the_observed_columns_and_counts_a_collection_without_them_all_observed(tmp_path):
+    from learning.train_data import load_many
+
+    known = np.zeros(SHAPE, bool)
+    known[50:60, 50, 0] = True
+    camera, oracle = _write_dir(tmp_path / "camera", known), _write_dir(tmp_path / "oracle", None)
+    assert load_many([oracle], 2).seen_bits is None
+    data = load_many([camera, oracle], 2)
+    seen = data.seen(np.arange(data.n_steps))
+    assert seen.shape == (6, 100, 100)
+    np.testing.assert_array_equal(seen[:3], np.broadcast_to(known.any(axis=2), (3, 100, 100)))
+    assert seen[3:].all()
