@@ -45,5 +45,3 @@
 #   val_every: 500
 #   clearance_weight: 0.0     # > 0: predicted plans nearer an obstacle of the step's map than the margin cost (D72)
 #   clearance_margin_m: 0.5    # the radius + the p99 clearance PX4's tracking costs (D72: 0.35 let plans creep)
-#   unseen_weight: 0.0        # > 0 (with clearance_weight): plans nearer unobserved space than the margin cost (D75);
-#   unseen_margin_m: 0.3      #   needs data collected with seen_bits (the camera's observed columns)

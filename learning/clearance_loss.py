@@ -5,11 +5,6 @@ actions goes into it. Here each predicted plan is rolled out (the quintic from t
 the vehicle at its cell's centre) and looked up in the step's distance field; points nearer an obstacle than the
 margin cost. The distance fields are computed once from the recorded maps (the only privileged input). Training
 only: imports torch.
-
-With ``unseen`` fields (the distance to the columns the camera had not observed, from the recorded ``seen_bits``)
-a second term does for unobserved space what the gate's ``unseen`` rule does (D75): a plan's points in the gate's
-first ``check_s`` that come nearer unobserved space than ``unseen_margin_m`` — or, where the vehicle is already
-nearer, nearer than it is — cost.
 """
 
 from __future__ import annotations
@@ -43,22 +38,6 @@ def distance_fields(data: StepData, res_m: float, batch: int = 512, progress: bo
     return out
 
 
-def unseen_fields(data: StepData, res_m: float, batch: int = 512, progress: bool = False) -> np.ndarray | None:
-    """(S, X, Y) uint8 cm: each cell's distance to the nearest column of the step's window the camera had not
-    observed, less half a cell diagonal (``LocalGrid.unseen_clearance``, what the gate reads), capped; None where
-    the data has no ``seen_bits`` (the oracle's, or older collections)."""
-    if data.seen_bits is None:
-        return None
-    s, (nx, ny, _) = data.n_steps, data.obs_shape
-    out = np.full((s, nx, ny), 255, np.uint8)
-    for a in tqdm(range(0, s, batch), desc="unseen fields", unit="batch", disable=not progress, file=sys.stderr):
-        for j, seen in enumerate(data.seen(np.arange(a, min(a + batch, s)))):
-            if not seen.all():
-                d = ndimage.distance_transform_edt(seen) * res_m - res_m * np.sqrt(0.5)
-                out[a + j] = np.round(np.clip(d, 0.0, FIELD_CAP_M) * 100).astype(np.uint8)
-    return out
-
-
 def window_fields(fields: np.ndarray, idx: np.ndarray, variant: np.ndarray, mats: np.ndarray) -> torch.Tensor:
     """(B, K, X, Y) float metres: the fields of the window steps ``idx`` (B, K), window b under ``mats[variant[b]]``
     as its maps are (``transform_maps`` about the vehicle's cell)."""
@@ -77,15 +56,12 @@ class Clearance:
     (:func:`distance_fields` of ``data``), and its validation figures."""
 
     def __init__(self, norm: Normalization, res_m: float, margin_m: float, data: StepData, fields: np.ndarray,
-                 mats: np.ndarray, check_s: float = 1.5, unseen: np.ndarray | None = None,
-                 unseen_margin_m: float = 0.3, unseen_weight: float = 0.0):
+                 mats: np.ndarray, check_s: float = 1.5):
         self.to_raw = torch.from_numpy(norm.raw_per_net.astype(np.float32))
         self.t = torch.linspace(norm.horizon_s / PLAN_POINTS, norm.horizon_s, PLAN_POINTS)
         self.early = self.t <= check_s + 1e-6
         self.res_m, self.margin = res_m, margin_m
         self.data, self.fields, self.mats = data, fields, mats
-        self.unseen = unseen if unseen_weight > 0 else None
-        self.unseen_margin, self.unseen_weight = unseen_margin_m, unseen_weight
 
     def points(self, out: torch.Tensor, vel: torch.Tensor, acc: torch.Tensor) -> torch.Tensor:
         """(B, K, T, 2) horizontal plan points (m) from the vehicle: ``out`` (B, K, 9) network actions laid out
@@ -111,33 +87,18 @@ class Clearance:
         return ((1 - fu) * (1 - fv) * at(i, j) + fu * (1 - fv) * at(i + 1, j)
                 + (1 - fu) * fv * at(i, j + 1) + fu * fv * at(i + 1, j + 1))
 
-    def distances(self, out: torch.Tensor, ends: np.ndarray, variant: np.ndarray,
-                  fields: np.ndarray | None = None) -> torch.Tensor:
-        """(B, K, T): each point's distance in ``fields`` (default: the obstacles') for the plans ``out`` of the
-        windows ending at ``ends``, window b under symmetry ``variant[b]``."""
+    def distances(self, out: torch.Tensor, ends: np.ndarray, variant: np.ndarray) -> torch.Tensor:
+        """(B, K, T): each point's distance for the plans ``out`` of the windows ending at ``ends``, window b
+        under symmetry ``variant[b]``."""
         idx, _ = windows(self.data, ends, out.shape[1])
         target = raw_targets(self.data, idx, variant, self.mats)
         pts = self.points(out, target[..., 3:5], target[..., 9:11])
-        return self.lookup(window_fields(self.fields if fields is None else fields, idx, variant, self.mats), pts)
-
-    def unseen_cost(self, out: torch.Tensor, ends: np.ndarray, variant: np.ndarray) -> torch.Tensor:
-        """(B, K): the mean over the first ``check_s`` of ((floor − d) / margin)², d each point's distance to
-        unobserved space and floor the unseen margin, or the vehicle's own distance where that is smaller."""
-        idx, _ = windows(self.data, ends, out.shape[1])
-        field = window_fields(self.unseen, idx, variant, self.mats)
-        nx, ny = field.shape[-2:]
-        own = field[..., nx // 2, ny // 2]  # the vehicle at its cell's centre
-        d = self.distances(out, ends, variant, self.unseen)[..., self.early]
-        floor = torch.clamp(own, max=self.unseen_margin)[..., None]
-        return ((torch.relu(floor - d) / self.unseen_margin) ** 2).mean(-1)
+        return self.lookup(window_fields(self.fields, idx, variant, self.mats), pts)
 
     def loss(self, out: torch.Tensor, ends: np.ndarray, variant: np.ndarray, mask: torch.Tensor) -> torch.Tensor:
-        """The mean of ((margin − d) / margin)² over the points and the real steps (``mask`` (B, K)), plus
-        ``unseen_weight`` times :meth:`unseen_cost` where there are unseen fields."""
-        cost = ((torch.relu(self.margin - self.distances(out, ends, variant)) / self.margin) ** 2).mean(-1)
-        if self.unseen is not None:
-            cost = cost + self.unseen_weight * self.unseen_cost(out, ends, variant)
-        return (cost * mask).sum() / mask.sum().clamp(min=1.0)
+        """The mean of ((margin − d) / margin)² over the points and the real steps (``mask`` (B, K))."""
+        cost = (torch.relu(self.margin - self.distances(out, ends, variant)) / self.margin) ** 2
+        return (cost.mean(-1) * mask).sum() / mask.sum().clamp(min=1.0)
 
     @torch.no_grad()
     def report(self, pred: torch.Tensor, act: torch.Tensor, ends: np.ndarray, mask: torch.Tensor,
@@ -146,11 +107,9 @@ class Clearance:
         gate's first ``check_s``, for the model's plans and for the expert labels (``act``)."""
         variant = np.zeros(len(ends), int)
         out = {"val_clearance": float(self.loss(pred, ends, variant, mask))}
-        share = lambda bad: float((bad.float() * mask).sum() / mask.sum().clamp(min=1.0))  # noqa: E731
         for name, a in (("val_too_near", pred), ("label_too_near", act)):
-            out[name] = share((self.distances(a, ends, variant)[..., self.early] < floor_m).any(-1))
-            if self.unseen is not None:  # plans the gate's unseen rule would come near refusing
-                out[name.replace("too_near", "near_unseen")] = share(self.unseen_cost(a, ends, variant) > 0)
+            bad = (self.distances(a, ends, variant)[..., self.early] < floor_m).any(-1).float()
+            out[name] = float((bad * mask).sum() / mask.sum().clamp(min=1.0))
         return out
 
 

@@ -35,15 +35,7 @@ from learning.collect import (
     plan_jobs,
     styled,
 )
-from learning.dataset import (
-    TRAJ_DIR,
-    TrajectoryRecord,
-    build_manifest,
-    encode,
-    pack_maps,
-    seen_columns,
-    write_bytes_atomic,
-)
+from learning.dataset import TRAJ_DIR, TrajectoryRecord, build_manifest, encode, pack_maps, write_bytes_atomic
 from learning.planners import PlannersConfig, make_planner, make_sensing
 from learning.reward import reward
 from learning.settings import SimConfig
@@ -79,14 +71,13 @@ def job_meta(job: TrajectoryJob, sim: SimConfig, cfg: CollectConfig, start: np.n
 
 def step_record(meta: dict[str, Any], steps: list[Observation], action: np.ndarray, **extra: Any) -> TrajectoryRecord:
     """The record of a flight's steps: their windows (bit-packed) and targets, ``action``, each window's reward
-    cells, the last step done, stamps, reference positions and the columns the camera had observed; ``extra``
-    per-step fields as they are."""
+    cells, the last step done, stamps and reference positions; ``extra`` per-step fields as they are."""
     maps = np.stack([o.o_map for o in steps])
     done = np.zeros(len(steps), bool)
     done[-1] = True
     return TrajectoryRecord(meta, pack_maps(maps), np.stack([o.o_target for o in steps]), action,
                             np.array([reward(m) for m in maps]), done, np.array([o.stamp_s for o in steps]),
-                            np.stack([o.pos_ned_m for o in steps]), seen_bits=seen_columns(steps), **extra)
+                            np.stack([o.pos_ned_m for o in steps]), **extra)
 
 
 def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,

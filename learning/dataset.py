@@ -51,10 +51,6 @@ class TrajectoryRecord:
     the expert branch that labels the step (window 0 is the step's own); None in expert flights."""
     branch_pos: np.ndarray | None = None
     """(T, B, 3): on-policy records only: the branch's reference position at each of its steps."""
-    seen_bits: np.ndarray | None = None
-    """(T, ceil(nx·ny / 8)) uint8, bit-packed: the window's columns the camera had observed at the step (a return
-    in one of its cells or a ray through it; occupied columns too), what the gate's ``unseen`` rule reads
-    (``LocalGrid.unseen_clearance``). None for the oracle and files without a ``seen_bits`` array."""
 
     @property
     def steps(self) -> int:
@@ -71,15 +67,6 @@ class TrajectoryRecord:
         return np.unpackbits(self.o_map_bits, axis=1, count=n).reshape(len(self.o_map_bits), *shape)
 
 
-def seen_columns(steps: list[Any]) -> np.ndarray | None:
-    """The bit-packed ``seen_bits`` of observations (``planner.observation.Observation``), or None where one has
-    no ``o_known`` (the oracle knows every cell)."""
-    if not steps or any(o.o_known is None for o in steps):
-        return None
-    cols = np.stack([(o.o_known | (o.o_map > 0)).any(axis=2) for o in steps])
-    return pack_maps(cols)
-
-
 def pack_maps(maps: np.ndarray) -> np.ndarray:
     """(T, *shape) 0/1 → (T, bytes) bit-packed."""
     return np.packbits(np.asarray(maps, dtype=np.uint8).reshape(len(maps), -1), axis=1)
@@ -93,8 +80,7 @@ def encode(rec: TrajectoryRecord) -> bytes:
                         stamp_s=rec.stamp_s.astype(np.float32), pos_ned_m=rec.pos_ned_m.astype(np.float32),
                         **({} if rec.perturbed is None else {"perturbed": rec.perturbed.astype(bool)}),
                         **({} if rec.branch_cells is None else {"branch_cells": rec.branch_cells.astype(np.int32),
-                                                                "branch_pos": rec.branch_pos.astype(np.float32)}),
-                        **({} if rec.seen_bits is None else {"seen_bits": rec.seen_bits}))
+                                                                "branch_pos": rec.branch_pos.astype(np.float32)}))
     return buf.getvalue()
 
 
@@ -105,8 +91,7 @@ def decode(data: bytes | Path) -> TrajectoryRecord:
                                 z["reward"], z["done"], z["stamp_s"], z["pos_ned_m"],
                                 z["perturbed"] if "perturbed" in z.files else None,
                                 z["branch_cells"] if "branch_cells" in z.files else None,
-                                z["branch_pos"] if "branch_pos" in z.files else None,
-                                z["seen_bits"] if "seen_bits" in z.files else None)
+                                z["branch_pos"] if "branch_pos" in z.files else None)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:

@@ -21,7 +21,7 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
-from learning.clearance_loss import Clearance, distance_fields, unseen_fields
+from learning.clearance_loss import Clearance, distance_fields
 from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
 from learning.dt_objective import dt_loss, init_dt_from
 from learning.latents import encode_cached
@@ -68,16 +68,6 @@ class DTTrainConfig:
     clearance_margin_m: float = field(default=0.5, metadata={"min": 0.01})
     """The vehicle's radius plus the p99 clearance PX4's tracking costs (0.243 m, D59); 0.35 (the gate's floor and
     half a cell) let the model's plans creep along obstacles (D72)."""
-    unseen_weight: float = field(default=0.0, metadata={"min": 0.0})
-    """Weight, within the clearance loss, of its unseen term (D75): plans in the gate's first 1.5 s nearer space
-    the camera had not observed than ``unseen_margin_m`` cost; needs ``clearance_weight`` > 0 and data collected
-    with ``seen_bits``; 0 = off."""
-    unseen_margin_m: float = field(default=0.3, metadata={"min": 0.01})
-    """The gate's ``unseen_clearance_m``."""
-
-    def __post_init__(self) -> None:
-        if self.unseen_weight > 0 and self.clearance_weight <= 0:
-            raise ValueError("dt_train.unseen_weight: a term of the clearance loss; set clearance_weight > 0 too")
 
 
 @dataclass(frozen=True)
@@ -204,11 +194,10 @@ def _dt_batch(*args: Any, **kw: Any) -> tuple[torch.Tensor, ...]:
 def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.ndarray, va: np.ndarray,
              cfg: TrainConfig, ckpt: Path, progress: bool, mats: np.ndarray,
              init: DecisionTransformer | None = None, fields: np.ndarray | None = None,
-             res_m: float = 0.1, unseen: np.ndarray | None = None) -> tuple[DecisionTransformer, list[dict]]:
+             res_m: float = 0.1) -> tuple[DecisionTransformer, list[dict]]:
     """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label; from
     ``init``'s weights if given (:func:`init_dt_from`). With ``fields`` (the steps' distance fields) the clearance
-    loss is added over every real step (``dt_train.clearance_weight``), with ``unseen`` (their distances to
-    unobserved space) its unseen term too (``dt_train.unseen_weight``)."""
+    loss is added over every real step (``dt_train.clearance_weight``)."""
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
     if init is not None:
@@ -222,9 +211,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         model.load_state_dict(state["model"]), opt.load_state_dict(state["opt"]), sched.load_state_dict(state["sched"])
         step, history = state["step"], state["history"]
     k = cfg.dt.context_len
-    clear = None if fields is None else Clearance(norm, res_m, tc.clearance_margin_m, data, fields, mats,
-                                                  unseen=unseen, unseen_margin_m=tc.unseen_margin_m,
-                                                  unseen_weight=tc.unseen_weight)
+    clear = None if fields is None else Clearance(norm, res_m, tc.clearance_margin_m, data, fields, mats)
     bar = tqdm(total=tc.steps, initial=step, desc="phase 2: decision transformer", disable=not progress,
                file=sys.stderr)
     model.train()
@@ -342,9 +329,6 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
     data = load_many(data_dir, cfg.n_step, progress_per_m=cfg.reward_progress_per_m, on_policy=cfg.on_policy)
-    if cfg.dt_train.unseen_weight > 0 and data.seen_bits is None:
-        raise ValueError("dt_train.unseen_weight needs data collected with the camera's observed columns "
-                         "(seen_bits: `flightstack collect` records them since D75); these have none")
     tr, va = split_by_world(data, cfg.val_fraction, cfg.seed)
     if len(tr) == 0:
         raise ValueError(f"{data_dir}: no training steps left after the validation split")
@@ -364,9 +348,7 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
     elif not same_reward:  # another reward: its RTG is in other units
         norm = dataclasses.replace(norm, rtg_norm=fit_rtg_norm(data, tr[data.labelled(tr)], cfg.rtg_scale))
     fields = distance_fields(data, res_m, progress=progress) if cfg.dt_train.clearance_weight > 0 else None
-    unseen = unseen_fields(data, res_m, progress=progress) if cfg.dt_train.unseen_weight > 0 else None
-    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init, fields, res_m,
-                              unseen)
+    model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init, fields, res_m)
     t2 = time.perf_counter()
     if ae_hist:
         plot_losses(ae_hist, "phase 1: autoencoder (weighted BCE)", out / "loss_autoencoder.png")

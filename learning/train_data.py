@@ -50,9 +50,6 @@ class StepData:
     style: list[float | None] | None = None
     """Per trajectory: the expert flight's drawn style (0: its closest margin, 1: its widest; ``meta["style"]``),
     None for on-policy records and flights without one; None = no styles known."""
-    seen_bits: np.ndarray | None = None
-    """(S, ceil(nx·ny / 8)) bit-packed: the columns the camera had observed at each step (``TrajectoryRecord.
-    seen_bits``); a record without them counts every column observed. None = no record had them."""
 
     def labelled(self, idx: np.ndarray) -> np.ndarray:
         """Whether each step of ``idx`` (any shape) carries an expert action label."""
@@ -63,13 +60,6 @@ class StepData:
     @property
     def n_steps(self) -> int:
         return len(self.reward)
-
-    def seen(self, idx: np.ndarray) -> np.ndarray:
-        """(len(idx), nx, ny) bool: the observed columns of the steps ``idx`` (all True without ``seen_bits``)."""
-        nx, ny = self.obs_shape[:2]
-        if self.seen_bits is None:
-            return np.ones((len(idx), nx, ny), bool)
-        return np.unpackbits(self.seen_bits[idx], axis=1, count=nx * ny).reshape(len(idx), nx, ny).astype(bool)
 
     def maps(self, idx: np.ndarray) -> np.ndarray:
         """Unpacked maps (len(idx), *obs_shape) float32."""
@@ -124,11 +114,10 @@ def load_steps(root: Path, n_step: int | None, progress_per_m: float = 0.0,
         raise ValueError(f"{root}: the manifest lists no trajectories to train on (expert flights that reached the "
                          f"goal, on-policy records with outcome in {list(on_policy.outcomes)})")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("bits", "target", "action", "reward", "rtg", "start", "traj",
-                                                          "ok", "onp", "seen")}
+                                                          "ok", "onp")}
     keys, experts, styles = [], [], []
     offset = 0
     shape = horizon = None
-    any_seen = False
     for t, entry in enumerate(files):
         rec = decode(root / entry["file"])
         relabelled = rec.branch_cells is not None
@@ -136,9 +125,6 @@ def load_steps(root: Path, n_step: int | None, progress_per_m: float = 0.0,
         shape = tuple(rec.meta["obs_shape"])
         horizon = float(rec.meta["horizon_s"])
         parts["bits"].append(rec.o_map_bits)
-        parts["seen"].append(rec.seen_bits if rec.seen_bits is not None
-                             else np.packbits(np.ones((n, shape[0] * shape[1]), np.uint8), axis=1))
-        any_seen = any_seen or rec.seen_bits is not None
         parts["target"].append(rec.o_target)
         action = np.asarray(rec.action, dtype=np.float32)
         ok = label_mask(rec.stamp_s, rec.perturbed, action, horizon)
@@ -161,8 +147,7 @@ def load_steps(root: Path, n_step: int | None, progress_per_m: float = 0.0,
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     return StepData(cat["bits"], cat["target"].astype(np.float32), cat["action"].astype(np.float32),
                     cat["reward"].astype(np.float32), cat["rtg"].astype(np.float32), cat["start"], cat["traj"],
-                    keys, experts, shape, manifest["digest"], horizon, cat["ok"], cat["onp"], styles,
-                    cat["seen"] if any_seen else None)
+                    keys, experts, shape, manifest["digest"], horizon, cat["ok"], cat["onp"], styles)
 
 
 def load_many(roots: Path | list[Path], *args: Any, **kwargs: Any) -> StepData:
@@ -187,15 +172,7 @@ def load_many(roots: Path | list[Path], *args: Any, **kwargs: Any) -> StepData:
                     hashlib.sha256("".join(p.digest for p in parts).encode()).hexdigest(), parts[0].horizon_s,
                     np.concatenate([p.labelled(np.arange(p.n_steps)) for p in parts]),
                     np.concatenate([np.zeros(p.n_steps, bool) if p.on_policy is None else p.on_policy for p in parts]),
-                    [s for p in parts for s in (p.style or [None] * len(p.expert))],
-                    None if all(p.seen_bits is None for p in parts)
-                    else np.concatenate([p.seen_bits if p.seen_bits is not None else all_seen(p) for p in parts]))
-
-
-def all_seen(data: StepData) -> np.ndarray:
-    """``seen_bits`` with every column observed, for the steps of ``data``."""
-    nx, ny = data.obs_shape[:2]
-    return np.packbits(np.ones((data.n_steps, nx * ny), np.uint8), axis=1)
+                    [s for p in parts for s in (p.style or [None] * len(p.expert))])
 
 
 def map_res_m(roots: Path | list[Path]) -> float:
