@@ -26,8 +26,8 @@ hold, leave offboard, then PX4 Hold / Land / Return), beats the loop guard (a th
 itself when the event loop hangs) and sends systemd ``WATCHDOG=1`` while everything it watches is fresh. Before
 arming, the DT model is checked against its card and the runtime, and the goal against the fence.
 
-Heap: once the planner is loaded and the link is up, what start-up made (modules, the model, the configs: about a
-hundred thousand objects) is collected once and frozen out of Python's cyclic collector (:func:`freeze_start_up`).
+Heap: once the planner is loaded and the link is up, what start-up made (modules, the model, the configs) is
+collected once and frozen out of Python's cyclic collector (:func:`freeze_start_up`).
 A full collection holds the GIL, so every thread stops while it scans the heap; unfrozen, one of them held the loop
 for 124-157 ms on a loaded 2-core machine (docs/decisions.md D74), past the setpoint watchdog's 0.1 s.
 

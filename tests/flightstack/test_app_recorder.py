@@ -11,8 +11,10 @@ from recorder.writer import Recorder, RecorderConfig
 
 
 def test_a_full_disk_stops_the_recording_with_a_status_text_and_the_flight_goes_on(app_rig, tmp_path, full_disk):
-    gc.unfreeze()  # the application freezes start-up's heap itself (core.heap): a full collection in flight held
-    full_disk(40_000)  # every thread for 124-157 ms on a loaded machine, past the setpoint watchdog's 0.1 s
+    # What an earlier application test froze is thawed: this flight relies on its own application's freeze
+    # (core.heap; unfrozen, a full collection held every thread 124-157 ms on a loaded machine, D74).
+    gc.unfreeze()
+    full_disk(40_000)
     rec = Recorder(tmp_path / "f.mcap", RecorderConfig(flush_s=0.1))
     rig = app_rig(recorders=(rec.start(),), mission={"autostart": True})
     mark = rig.mark()
