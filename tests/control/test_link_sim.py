@@ -43,10 +43,11 @@ def test_connect_arm_takeoff_offboard_and_hold(px4):
         streamer = None
         try:
             await link.connect(f"udpin://127.0.0.1:{px4.cfg.api_port}", timeout_s=10.0)
-            s = await link.wait_for(lambda s: s.age_s("pos_stamp_s") < 1.0 and s.home is not None
-                                    and s.fix is not FixType.NONE and s.landed_state == "ON_GROUND", 10.0,
-                                    "telemetry")
-            assert not s.armed and s.age_s("att_stamp_s") < 1.0
+            # every group has arrived (each is its own MAVSDK subscription: attitude can come after position)
+            s = await link.wait_for(lambda s: s.age_s("pos_stamp_s") < 1.0 and s.age_s("att_stamp_s") < 1.0
+                                    and s.home is not None and s.fix is not FixType.NONE
+                                    and s.landed_state == "ON_GROUND", 10.0, "telemetry")
+            assert not s.armed
 
             px4.refuse_arming("test refusal")
             with pytest.raises(CommandRefused) as refused:
