@@ -26,12 +26,12 @@ import numpy as np
 from planner import quintic
 from planner.dt.amend import pushed_out
 from planner.dt.card import CardError, ModelCard, load_card
-from planner.route import route_target
 from planner.dt.normalization import Normalization, symmetries, transform_actions, transform_maps, transform_xy
 from planner.dt.runtime import DTRuntimeConfig
 from planner.localgrid import LocalGrid
 from planner.observation import Observation, target_velocity, with_struck
 from planner.protocol import PlanResult
+from planner.route import route_target
 from planner.trajectory import Trajectory
 
 log = logging.getLogger(__name__)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.route import in_sight, route_target
 from planner.localgrid import LocalGrid
 from planner.observation import ObservationConfig, build_observation, window_origin
+from planner.route import in_sight, route_target
 from sim.world import World, WorldSpec, box, cylinder
 
 OBS_CFG = ObservationConfig()
