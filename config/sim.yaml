@@ -83,5 +83,3 @@ observation:
   horizon_m: 4.5
   window_margin_m: 0.3
   target_speed_m_s: 0.8
-  route_clearance_m: 0.0      # > 0: where the straight way to the local target comes this close to a mapped obstacle,
-                              #   the target turns round it along the least-cost way on the map, for every planner (D77)

@@ -2,8 +2,7 @@
 
 The window is ``shape`` cells (default 100 × 100 × 10 at 0.1 m) in NED axes, snapped to the world grid, with the
 vehicle inside cell ``shape // 2`` (cell (50, 50, 5)). The local target is the point toward the goal at most a
-horizon away that still fits inside the window (with a margin), turned round what blocks the straight way to it
-where ``route_clearance_m`` asks (``planner.route``).
+horizon away that still fits inside the window (with a margin).
 """
 
 from __future__ import annotations
@@ -23,10 +22,6 @@ class ObservationConfig:
     """The local target stays this far inside the window's faces."""
     target_speed_m_s: float = field(default=0.8, metadata={"min": 0.05, "max": 5.0})
     """Speed of the target velocity in o_target, toward the local target (the paper's 0.8 m/s)."""
-    route_clearance_m: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
-    """Where the straight way to the local target comes this close to a mapped obstacle, the target turns round
-    it along the least-cost way on the local map (``planner.route``), for every planner alike; 0 = the straight
-    segment."""
 
 
 def window_origin(pos_ned_m: np.ndarray, shape: tuple[int, int, int], res_m: float) -> np.ndarray:
@@ -111,8 +106,7 @@ def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.nd
                       vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray, goal_ned_m: np.ndarray,
                       cfg: ObservationConfig, yaw_rad: float | None = None,
                       o_known: np.ndarray | None = None, o_struck: np.ndarray | None = None) -> Observation:
-    """Assemble an observation: local target (routed where ``cfg`` asks) and target velocity from the reference
-    state and the goal."""
+    """Assemble an observation: local target and target velocity from the reference state and the goal."""
     if o_map.shape != tuple(cfg.shape):
         raise ValueError(f"o_map has shape {o_map.shape}, expected {tuple(cfg.shape)}")
     for name, layer in (("o_known", o_known), ("o_struck", o_struck)):
@@ -121,12 +115,7 @@ def build_observation(stamp_s: float, o_map: np.ndarray, map_origin_ned_m: np.nd
     pos = np.asarray(pos_ned_m, dtype=float)
     target = local_target(pos, goal_ned_m, cfg)
     target_vel = target_velocity(pos, target, cfg.target_speed_m_s)
-    obs = Observation(float(stamp_s), o_map, np.asarray(map_origin_ned_m, dtype=float), cfg.res_m, pos,
-                      np.asarray(vel_ned_m_s, dtype=float), np.asarray(acc_ned_m_s2, dtype=float),
-                      np.asarray(goal_ned_m, dtype=float), target, target_vel,
-                      None if yaw_rad is None else float(yaw_rad), o_known, o_struck)
-    if cfg.route_clearance_m > 0:
-        from planner.route import routed  # it reads the map through the local grid, which reads observations
-
-        obs = routed(obs, cfg.route_clearance_m)
-    return obs
+    return Observation(float(stamp_s), o_map, np.asarray(map_origin_ned_m, dtype=float), cfg.res_m, pos,
+                       np.asarray(vel_ned_m_s, dtype=float), np.asarray(acc_ned_m_s2, dtype=float),
+                       np.asarray(goal_ned_m, dtype=float), target, target_vel,
+                       None if yaw_rad is None else float(yaw_rad), o_known, o_struck)

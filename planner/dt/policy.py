@@ -26,12 +26,12 @@ import numpy as np
 from planner import quintic
 from planner.dt.amend import pushed_out
 from planner.dt.card import CardError, ModelCard, load_card
+from planner.dt.guide import guided_target
 from planner.dt.normalization import Normalization, symmetries, transform_actions, transform_maps, transform_xy
 from planner.dt.runtime import DTRuntimeConfig
 from planner.localgrid import LocalGrid
 from planner.observation import Observation, target_velocity, with_struck
 from planner.protocol import PlanResult
-from planner.route import route_target
 from planner.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -199,7 +199,7 @@ class DTPlanner:
         (``guide_clearance_m``), and whether it was."""
         if self.cfg.guide_clearance_m <= 0:
             return obs, False
-        target = route_target(obs, self.cfg.guide_clearance_m)
+        target = guided_target(obs, self.cfg.guide_clearance_m)
         if target is None:
             return obs, False
         speed = float(np.linalg.norm(obs.target_vel_ned_m_s))

@@ -34,7 +34,7 @@ class DTRuntimeConfig:
     guide_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 1.0})
     """When the straight way to the local target comes closer than this to a known obstacle, the DT is shown a
     target at the same distance turned toward the farthest point in sight along the least-cost way round on the
-    local map (``planner.route``, D35), and its plans are judged against that target. 0 = off: the target on
+    local map (``planner.dt.guide``, D35), and its plans are judged against that target. 0 = off: the target on
     the straight segment toward the goal, as in the training data."""
     check_struck: bool = True
     """The repairs and the guide count occupied every cell that has held a camera return since it entered the map

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from planner import route as guide
+from planner.dt import guide
 from planner.localgrid import LocalGrid, _any_column
 
 
