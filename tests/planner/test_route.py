@@ -1,12 +1,13 @@
-"""The guided local target (D35): turned round what blocks the straight way, left alone where nothing does."""
+"""The local target on the route (D35, D78): turned round what blocks the straight way, left alone where nothing
+does, and shown to every planner alike."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from planner.dt.guide import guided_target, in_sight
 from planner.localgrid import LocalGrid
-from planner.observation import ObservationConfig, build_observation, window_origin
+from planner.observation import ObservationConfig, build_observation, window_origin, with_struck
+from planner.route import in_sight, route_target, routed
 from sim.world import World, WorldSpec, box, cylinder
 
 OBS_CFG = ObservationConfig()
@@ -29,7 +30,7 @@ def along(pos: np.ndarray, target: np.ndarray, length_m: float) -> np.ndarray:
 
 def test_a_pillar_on_the_straight_way_turns_the_target_round_it_at_the_same_distance():
     world, obs = observe([cylinder((12.0, 10.0), 0.5, 4.0)])
-    target = guided_target(obs, 0.35)
+    target = route_target(obs, 0.35)
     assert target is not None
     straight = obs.local_target_ned_m
     assert np.linalg.norm(target[:2] - START[:2]) == np.linalg.norm(straight[:2] - START[:2])
@@ -41,15 +42,15 @@ def test_a_pillar_on_the_straight_way_turns_the_target_round_it_at_the_same_dist
 
 
 def test_a_clear_straight_way_or_an_obstacle_beside_it_leaves_the_target_alone():
-    assert guided_target(observe([])[1], 0.35) is None
-    assert guided_target(observe([cylinder((13.0, 12.0), 0.5, 4.0)])[1], 0.35) is None
+    assert route_target(observe([])[1], 0.35) is None
+    assert route_target(observe([cylinder((13.0, 12.0), 0.5, 4.0)])[1], 0.35) is None
 
 
 def test_a_vehicle_already_inside_the_margin_is_led_out_not_into_the_pillar():
     pillar = np.array([11.0, 10.0])
     pos = np.array([10.35, 10.0, -1.5])  # 0.15 m from the surface, the goal straight behind it
     world, obs = observe([cylinder(tuple(pillar), 0.5, 4.0)], pos)
-    target = guided_target(obs, 0.35)
+    target = route_target(obs, 0.35)
     assert target is not None
     u = (target[:2] - pos[:2]) / np.linalg.norm(target[:2] - pos[:2])
     to_pillar = (pillar - pos[:2]) / np.linalg.norm(pillar - pos[:2])
@@ -59,7 +60,7 @@ def test_a_vehicle_already_inside_the_margin_is_led_out_not_into_the_pillar():
 
 def test_a_wall_across_the_whole_window_gives_no_way_round():
     _, obs = observe([box((12.0, 10.0), (0.2, 20.0), 0.0, 4.0)])
-    assert guided_target(obs, 0.35) is None
+    assert route_target(obs, 0.35) is None
 
 
 def test_sight_keeps_the_margin_or_never_comes_closer_than_the_start():
@@ -72,26 +73,6 @@ def test_sight_keeps_the_margin_or_never_comes_closer_than_the_start():
     assert not in_sight(grid, near, np.array([12.0, 10.0]), 0.35)
 
 
-def test_the_dt_is_shown_the_guided_target_and_judged_against_it(model):
-    from planner.dt.policy import DTPlanner, DTRuntimeConfig
-
-    _, _, out = model
-    _, obs = observe([cylinder((12.0, 10.0), 0.5, 4.0)])
-    shown = {}
-    for c in (0.0, 0.35):
-        p = DTPlanner(out, cfg=DTRuntimeConfig(guide_clearance_m=c))  # no gate: every plan passes
-        p.reset(GOAL)
-        result = p.plan(obs)
-        shown[c] = (result.guided, np.array(p._ctx[-1][2]))
-    assert shown[0.0][0] is False and np.allclose(shown[0.0][1], obs.o_target)
-    guided = guided_target(obs, 0.35)
-    assert shown[0.35][0] is True
-    assert np.allclose(shown[0.35][1][:2], (guided - START)[:2])
-    speed = np.linalg.norm(obs.target_vel_ned_m_s)
-    vel = shown[0.35][1][6:9]
-    assert np.isclose(np.linalg.norm(vel), speed) and vel[1] * (guided[1] - START[1]) > 0
-
-
 def test_a_turned_target_stays_inside_a_small_window():
     cfg = ObservationConfig(shape=(40, 40, 10))  # +-2 m: the straight target, diagonal, lies 2.26 m out
     goal = np.array([30.0, 30.0, -1.5])
@@ -100,7 +81,62 @@ def test_a_turned_target_stays_inside_a_small_window():
     origin = window_origin(START, cfg.shape, cfg.res_m)
     o_map = world.occupancy(origin, cfg.shape, cfg.res_m).astype(np.uint8)
     obs = build_observation(3.0, o_map, origin, START, np.zeros(3), np.zeros(3), goal, cfg)
-    target = guided_target(obs, 0.35)
+    target = route_target(obs, 0.35)
     assert target is not None
     assert np.abs(target[:2] - START[:2]).max() <= 2.0 - 0.2 + 1e-9
     assert np.linalg.norm(target[:2] - START[:2]) < np.linalg.norm(obs.local_target_ned_m[:2] - START[:2])
+
+
+def test_routed_turns_the_target_and_its_velocity_and_shares_the_maps():
+    _, obs = observe([cylinder((12.0, 10.0), 0.5, 4.0)])
+    obs = build_observation(3.0, obs.o_map, obs.map_origin_ned_m, START, np.zeros(3), np.zeros(3), GOAL, OBS_CFG,
+                            o_struck=np.zeros_like(obs.o_map, dtype=bool))
+    new = routed(obs, 0.35)
+    want = route_target(obs, 0.35)
+    assert np.allclose(new.local_target_ned_m, want)
+    assert np.isclose(np.linalg.norm(new.target_vel_ned_m_s), OBS_CFG.target_speed_m_s)
+    assert new.target_vel_ned_m_s[1] * (want[1] - START[1]) > 0  # toward the turned target
+    assert np.allclose(new.o_target[:2], (want - START)[:2])  # what a model reads
+    # The map with the struck cells, which the gate judges on, carries the same target and the same grid.
+    assert np.allclose(with_struck(new).local_target_ned_m, want)
+    assert LocalGrid.from_observation(with_struck(new)) is LocalGrid.from_observation(with_struck(obs))
+    # Off, or with nothing in the way, the observation is left as it was built.
+    assert routed(obs, 0.0) is obs
+    _, clear = observe([])
+    assert routed(clear, 0.35) is clear
+
+
+def test_struck_cells_turn_the_route_as_the_gate_would_judge_them():
+    _, empty = observe([])
+    struck = np.zeros_like(empty.o_map, dtype=bool)
+    cells = LocalGrid.from_observation(empty).to_cell(np.array([[12.0, 10.0]]))[0]
+    struck[cells[0] - 3:cells[0] + 4, cells[1] - 3:cells[1] + 4, :] = True  # a struck block on the straight way
+    obs = build_observation(3.0, empty.o_map, empty.map_origin_ned_m, START, np.zeros(3), np.zeros(3), GOAL,
+                            OBS_CFG, o_struck=struck)
+    assert routed(empty, 0.35) is empty
+    assert abs(routed(obs, 0.35).local_target_ned_m[1] - START[1]) > 0.3
+
+
+def test_a_simulated_flight_shows_every_planner_the_route():
+    """A planner that only cruises toward its local target passes a pillar on the straight way with the route,
+    and is shown the turned target on the steps it is blocked; without the route it never gets past the pillar."""
+    from dataclasses import replace
+
+    from planner.straight import StraightConfig, StraightPlanner
+    from sim.dynamics import DynamicsConfig
+    from sim.oracle import OracleSensing
+    from sim.rollout import EpisodeConfig, fly
+
+    world = World(WorldSpec("test", 0, {}, tuple(START), (16.0, 10.0, -1.5), ((0.0, 40.0), (0.0, 20.0)),
+                            (cylinder((12.5, 10.0), 0.5, 4.0),)))
+    outcomes, turned = {}, {}
+    for clearance in (0.0, 0.35):
+        cfg = replace(OBS_CFG, route_clearance_m=clearance)
+        seen: list = []
+        log = fly(world, StraightPlanner(StraightConfig()), OracleSensing(world, cfg), cfg,
+                  EpisodeConfig(time_limit_s=30.0), DynamicsConfig(), seed=0,
+                  on_step=lambda obs, _new, _state, seen=seen: seen.append(obs))
+        outcomes[clearance] = log.outcome
+        turned[clearance] = sum(abs(o.local_target_ned_m[1] - o.pos_ned_m[1]) > 0.2 for o in seen)
+    assert outcomes[0.35] == "goal" and outcomes[0.0] != "goal"
+    assert turned[0.0] == 0 and turned[0.35] > 0

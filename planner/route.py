@@ -1,19 +1,25 @@
-"""A local target that points round what blocks the straight way (the DT planner's ``guide_clearance_m``).
+"""The local target that follows a route on the map: turned round what blocks the straight way to it.
 
-The observation's local target lies on the straight segment toward the goal. With an obstacle on that segment
-the DT has to find its own way round, and in front of a pillar with the target straight behind it a model can
-keep pressing at the pillar: the plan check withholds every plan and the vehicle stands still (docs/decisions.md
-D35). Here the target keeps its distance but turns toward the farthest point in sight along the least-cost way to
-it on the local map, as EGO-Planner's A* guide path leads its optimizer round obstacles.
+The straight local target lies on the segment toward the goal. With an obstacle on that segment a planner has to
+find its own way round, and in front of a pillar with the target straight behind it a learned model can keep
+pressing at the pillar: the gate withholds every plan and the vehicle stands still (docs/decisions.md D35, D77).
+Here the target keeps its distance but turns toward the farthest point in sight along the least-cost way to it on
+the local map, as EGO-Planner's A* guide path leads its optimizer round obstacles.
+
+The target is the observation's (``ObservationConfig.route_clearance_m``, D78): every place that builds the
+observations a planner flies on (the simulated flight, the onboard app, replay) turns them with :func:`routed`, so
+every planner is shown the same target, and nothing in it reads the RTG.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
 from planner.experts.common import grid_path, planning_target
 from planner.localgrid import LocalGrid
-from planner.observation import Observation
+from planner.observation import Observation, target_velocity, with_struck
 
 _STEP_M = 0.05
 """Spacing of the samples of a sight line."""
@@ -25,7 +31,7 @@ def in_sight(grid: LocalGrid, a_xy: np.ndarray, b_xy: np.ndarray, clearance_m: f
     return _first_in_sight(grid, a_xy, np.asarray(b_xy, dtype=float)[None], clearance_m) == 0
 
 
-def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> np.ndarray | None:
+def route_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> np.ndarray | None:
     """The local target turned round what blocks the straight way to it (NED, (3,)), or None where the straight
     way is clear, the target is within reach of the vehicle's cell, or the map gives no way round.
 
@@ -62,6 +68,29 @@ def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> 
     half = np.asarray(grid.shape2d) * grid.res / 2.0 - 2 * grid.res
     dist = min(reach, float(np.min(half / np.maximum(np.abs(u), 1e-9))))
     return np.array([here[0] + dist * u[0], here[1] + dist * u[1], target[2]])
+
+
+def routed(obs: Observation, clearance_m: float) -> Observation:
+    """``obs`` with its local target turned by :func:`route_target` on its map with the struck cells (the map the
+    gate judges plans on), the target velocity turned with it at the same speed; ``obs`` itself where the straight
+    way is clear, there is no way round, or ``clearance_m`` is 0 (off: the straight segment). The maps and their
+    derived grids are shared, not computed again."""
+    if clearance_m <= 0:
+        return obs
+    struck = with_struck(obs)
+    target = route_target(struck, clearance_m)
+    if target is None:
+        return obs
+    speed = float(np.linalg.norm(obs.target_vel_ned_m_s))
+    change = {"local_target_ned_m": target,
+              "target_vel_ned_m_s": target_velocity(obs.pos_ned_m, target, speed)}
+    new = replace(obs, **change)
+    LocalGrid.carry_over(obs, new)
+    if struck is not obs:
+        new_struck = replace(struck, **change)
+        LocalGrid.carry_over(struck, new_struck)
+        new.derived["struck"] = new_struck
+    return new
 
 
 def _first_in_sight(grid: LocalGrid, a_xy: np.ndarray, cands: np.ndarray, clearance_m: float,
