@@ -39,7 +39,8 @@ def route_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> n
     metre where the clearance is at least ``clearance_m``, up to 1 + ``toll`` at an obstacle, so that a vehicle
     already inside that margin finds its way out; occupied cells are impassable. The new target lies toward the
     farthest vertex of that path, within the target's distance, that the vehicle sees in a straight line, at the
-    target's distance (or less, to stay inside the window) and height."""
+    target's height, as far along that line as it stays in sight (at most the target's distance and inside the
+    window)."""
     grid = LocalGrid.from_observation(obs)
     pos = np.asarray(obs.pos_ned_m, dtype=float)
     target = np.asarray(obs.local_target_ned_m, dtype=float)
@@ -63,10 +64,16 @@ def route_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> n
     if first is None:
         return None
     p = cands[first]
-    u = (p - here) / np.linalg.norm(p - here)
-    # Turned, the target must still lie inside the window (as the straight one does, with a margin).
+    near = float(np.linalg.norm(p - here))
+    u = (p - here) / near
+    # Turned, the target must still lie inside the window (as the straight one does, with a margin), and keep the
+    # clearance the route was found with: as far along u as the straight way stays in sight, at least to the
+    # vertex (D78: carried on to the straight target's distance, one in five landed beside an obstacle).
     half = np.asarray(grid.shape2d) * grid.res / 2.0 - 2 * grid.res
-    dist = min(reach, float(np.min(half / np.maximum(np.abs(u), 1e-9))))
+    far = min(reach, float(np.min(half / np.maximum(np.abs(u), 1e-9))))
+    dists = np.append(np.arange(far, near, -grid.res), min(near, far))
+    best = _first_in_sight(grid, here, here + dists[:, None] * u, clearance_m)
+    dist = float(dists[-1 if best is None else best])
     return np.array([here[0] + dist * u[0], here[1] + dist * u[1], target[2]])
 
 

@@ -140,3 +140,30 @@ def test_a_simulated_flight_shows_every_planner_the_route():
         turned[clearance] = sum(abs(o.local_target_ned_m[1] - o.pos_ned_m[1]) > 0.2 for o in seen)
     assert outcomes[0.35] == "goal" and outcomes[0.0] != "goal"
     assert turned[0.0] == 0 and turned[0.35] > 0
+
+
+def test_a_turned_target_keeps_the_clearance_it_was_routed_with():
+    """In a random world every turned target lies where the straight way to it keeps the clearance (or, from a
+    start already inside it, never comes closer): none is carried past its path vertex beside an obstacle."""
+    from sim.worlds import WorldsConfig, make_world
+
+    world = World(make_world("random", 1000, WorldsConfig()))
+    start, goal = np.asarray(world.start, float), np.asarray(world.goal, float)
+    turned = 0
+    for f in np.linspace(0.0, 0.9, 40):
+        pos = start + f * (goal - start)
+        if world.distance(pos[None])[0] < 0.3:
+            continue
+        origin = window_origin(pos, OBS_CFG.shape, OBS_CFG.res_m)
+        o_map = world.occupancy(origin, OBS_CFG.shape, OBS_CFG.res_m).astype(np.uint8)
+        obs = build_observation(3.0, o_map, origin, pos, np.zeros(3), np.zeros(3), goal, OBS_CFG)
+        target = route_target(obs, 0.35)
+        if target is None:
+            continue
+        turned += 1
+        grid = LocalGrid.from_observation(obs)
+        start_d = float(grid.distance(pos[None, :2])[0])
+        assert in_sight(grid, pos[:2], target[:2], 0.35)
+        assert float(grid.distance(target[None, :2])[0]) >= min(0.35, start_d) - 1e-6
+        assert np.linalg.norm(target[:2] - pos[:2]) <= np.linalg.norm(obs.local_target_ned_m[:2] - pos[:2]) + 1e-9
+    assert turned >= 10  # the random world blocks most straight ways
