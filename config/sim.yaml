@@ -83,5 +83,3 @@ observation:
   horizon_m: 4.5
   window_margin_m: 0.3
   target_speed_m_s: 0.8
-  route_clearance_m: 0.35     # the local target turns round what blocks the straight way to it on the local map,
-                              #   for every planner (D78); 0 = the straight segment toward the goal

@@ -13,9 +13,8 @@ import numpy as np
 
 from flightstack.flight_log import step_message
 from flightstack.stages import level_pose
-from planner.observation import Observation, build_observation
+from planner.observation import build_observation
 from planner.protocol import PlanResult
-from planner.route import routed
 from safety.decision import decide
 
 log = logging.getLogger("flightstack")
@@ -68,12 +67,6 @@ class StagesMixin:
                 t_next = loop.time()
             await asyncio.sleep(max(0.0, t_next - loop.time()))
 
-    def _route_and_plan(self, obs: Observation) -> tuple[Observation, PlanResult]:
-        """On the planner thread: the observation with its local target on the route (``route_clearance_m``), the
-        one the gate and the log see too, and the planner's answer to it."""
-        obs = routed(obs, self.cfg.observation.route_clearance_m)
-        return obs, self._planner.plan(obs)
-
     async def _plan_step(self, loop: asyncio.AbstractEventLoop) -> None:
         cfg, s, streamer = self.cfg, self.link.snapshot(), self.streamer
         now = self.clock()
@@ -95,8 +88,8 @@ class StagesMixin:
             origin, known, struck = window_origin(s.pos_ned_m, shape, cfg.observation.res_m), None, None
         obs = build_observation(now, o_map, origin, ref_pos, ref_vel, ref_acc, self.goal_ned, cfg.observation,
                                 s.yaw_rad, known, struck)
-        try:  # the route and the plan on the planner thread: the route's least-cost path takes milliseconds
-            obs, result = await loop.run_in_executor(self._plan_exec, self._route_and_plan, obs)
+        try:
+            result = await loop.run_in_executor(self._plan_exec, self._planner.plan, obs)
         except Exception as exc:  # a planner that crashes leaves the fallback flying from this very step
             self.report.planner_errors += 1
             log.error("planner failed: %s: %s", type(exc).__name__, exc)

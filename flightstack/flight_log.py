@@ -144,7 +144,7 @@ def step_message(t: float, step: int, frames_fused: int, s_pos: np.ndarray, yaw_
         "goal_ned_m": vec(goal_ned_m), "rtg": None if rtg is None else float(rtg), "held": bool(held),
         "current": traj_json(current),
         "result": {"planner": result.planner, "reasons": list(result.reasons), "plan": traj_json(result.trajectory),
-                   "meta": {"source": result.source, "timings_ms": dict(result.timings_ms)}},
+                   "meta": {"source": result.source, "guided": result.guided, "timings_ms": dict(result.timings_ms)}},
         "decision": {"flown": traj_json(decision.flown), "new": decision.new is not None, "gated": decision.gated,
                      "reason": decision.reason},
         "latency_ms": float(latency_ms)}

@@ -34,7 +34,6 @@ from perception.types import CameraIntrinsics, DepthFrame, Pose
 from planner.observation import build_observation, window_origin
 from planner.protocol import PlanResult
 from planner.registry import PlannersConfig, load_planners_config, make_planner
-from planner.route import routed
 from planner.trajectory import Trajectory
 from recorder.reader import Recording, RecordingError, read_recording
 from safety.decision import decide, map_clearance
@@ -45,7 +44,7 @@ MODES = ("open-loop", "compare")
 ATOL = 1e-5
 """Coefficients, durations and stamps within this of the recorded ones are the same plan."""
 REQUIRED = ("/config", "/planner/step")
-RETIRED = {"dt": ("wide_clearance_m", "wide_guide_weight", "guide_clearance_m")}
+RETIRED = {"dt": ("wide_clearance_m", "wide_guide_weight")}
 """Planner settings, by ``planners.yaml`` section, that a recording's ``/config`` may hold and this runtime does
 not have: a replay drops them from the recorded config and says so in its notes."""
 
@@ -283,7 +282,6 @@ class Replayer:
                                 np.asarray(msg["ref_vel_ned_m_s"], float), np.asarray(msg["ref_acc_ned_m_s2"], float),
                                 np.asarray(msg["goal_ned_m"], float), cfg.observation, float(msg["yaw_rad"]),
                                 known, struck)
-        obs = routed(obs, cfg.observation.route_clearance_m)  # as the app turns it
         set_rtg = getattr(self.planner, "set_rtg", None)
         rtg = None
         if set_rtg is not None and msg.get("rtg") is not None:

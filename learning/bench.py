@@ -55,9 +55,8 @@ def bench_experts(steps: int = 60, seed: int = 1000) -> dict[str, Any]:
 def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any]:
     """``dt_step_ms``: the networks of one DT plan step (encoder + DT forward) in onnxruntime on one thread,
     median over the observations of a real flight (D39); ``dt_step_torch_ms``: the same forward in torch (one
-    thread); ``plan_step_ms``: the whole plan step as the loop flies it: the local target's route on the map
-    (``route_clearance_m``, D78), the DT runtime's ``plan()`` (the networks, the quintic, the gate's check it asks)
-    and the loop's gate check of what it returned;
+    thread); ``plan_step_ms``: the whole plan step as the loop flies it: the DT runtime's ``plan()`` (the networks,
+    the quintic, the guide's path, the gate's check it asks) and the loop's gate check of what it returned;
     ``withheld_step_ms``: a whole plan step whose plan is withheld after a full context of accepted ones: the
     plan, the restart from the newest step (D25), the 7 symmetric copies (D23) and the repair rounds (D30), all
     checked and withheld."""
@@ -67,7 +66,6 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
 
     from learning.settings import load_sim_config
     from planner.dt.policy import DTPlanner
-    from planner.route import routed
     from safety.gate import Gate
 
     sim = load_sim_config()
@@ -77,15 +75,13 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
     observations = _observations(sim, max(n, planner.k + 10), seed)
     planner.reset(observations[0].goal_ned_m)
     ms, enc_ms, fwd_ms = [], [], []
-    clearance = sim.observation.route_clearance_m
     for obs in observations[:n]:
-        obs = _straight(obs, sim.observation)  # a fresh observation as sensed: nothing derived from it yet
+        obs = dataclasses.replace(obs)  # a fresh observation: nothing derived from it yet, as onboard
         planner.forget_latents(obs.o_map)  # every step is a new camera map onboard: no latent reuse in the figure
         t0 = time.perf_counter()
         planner.encode(obs.o_map)
         t1 = time.perf_counter()
         planner.forget_latents(obs.o_map)
-        obs = routed(obs, clearance)
         result = planner.plan(obs)
         if result.trajectory is not None:
             gate.check(result.trajectory, obs)
@@ -114,24 +110,12 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
         assert withheld.trajectory is None
     planner.cfg, planner.check = normal, gate.check
     out = {"model": str(model_dir), "steps": len(ms),
-           # the networks alone (encoder + DT forward), without the route, the quintic and the gate
+           # the networks alone (encoder + DT forward), without the quintic, the guide and the gate
            "dt_step_ms": round(float(np.median(fwd_ms)), 3), "encoder_ms": round(float(np.median(enc_ms)), 3),
            "plan_step_ms": round(float(np.median(ms)), 3), "plan_step_p95_ms": round(float(np.percentile(ms, 95)), 3),
            "withheld_step_ms": round(float(np.median(withheld_ms)), 3)}
     out.update(_torch_step(model_dir, planner, observations[:n]))
     return out
-
-
-def _straight(obs: Any, cfg: Any) -> Any:
-    """A fresh copy of a flown observation with the local target it was sensed with, on the straight segment
-    toward the goal (the flight's observations come routed)."""
-    import dataclasses
-
-    from planner.observation import local_target, target_velocity
-
-    target = local_target(obs.pos_ned_m, obs.goal_ned_m, cfg)
-    return dataclasses.replace(obs, local_target_ned_m=target,
-                               target_vel_ned_m_s=target_velocity(obs.pos_ned_m, target, cfg.target_speed_m_s))
 
 
 def _observations(sim: Any, n: int, seed: int) -> list:

@@ -2,8 +2,7 @@
 
 The window is ``shape`` cells (default 100 × 100 × 10 at 0.1 m) in NED axes, snapped to the world grid, with the
 vehicle inside cell ``shape // 2`` (cell (50, 50, 5)). The local target is the point toward the goal at most a
-horizon away that still fits inside the window (with a margin); ``planner.route`` turns it round what blocks the
-straight way to it.
+horizon away that still fits inside the window (with a margin).
 """
 
 from __future__ import annotations
@@ -23,10 +22,6 @@ class ObservationConfig:
     """The local target stays this far inside the window's faces."""
     target_speed_m_s: float = field(default=0.8, metadata={"min": 0.05, "max": 5.0})
     """Speed of the target velocity in o_target, toward the local target (the paper's 0.8 m/s)."""
-    route_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 1.0})
-    """Where the straight way to the local target comes this close to a mapped obstacle, the target turns round
-    it along the least-cost way on the local map, for every planner alike (``planner.route.routed``, applied where
-    the observations a planner flies on are built); 0 = the straight segment."""
 
 
 def window_origin(pos_ned_m: np.ndarray, shape: tuple[int, int, int], res_m: float) -> np.ndarray:

@@ -26,6 +26,8 @@ class PlanResult:
     planner: str
     source: str = "plan"
     """One of :data:`SOURCES`; meaningful where ``trajectory`` is not None."""
+    guided: bool = False
+    """The DT was shown a local target turned round a blocked straight way (a hand-written aid)."""
     reasons: tuple[str, ...] = ()
     """Why plans were withheld on the way, in order (the gate's reasons, or ``no_plan`` for an expert that
     found none); empty when the first plan flew."""
@@ -38,8 +40,8 @@ class PlanResult:
     @property
     def own(self) -> bool:
         """Whether a trajectory is returned and it is the planner's first answer to the observation as sensed,
-        as it came: no retry or repair."""
-        return self.trajectory is not None and self.source == "plan"
+        as it came: no retry, repair or guided target."""
+        return self.trajectory is not None and self.source == "plan" and not self.guided
 
     @property
     def reason(self) -> str | None:

@@ -86,7 +86,7 @@ class Gate:
         if obs.stamp_s != self._stamp_s:
             self._stamp_s, self._verdicts = obs.stamp_s, {}
         # What why_withheld reads of the observation: its map layers (by identity: arrays are not copied between
-        # an observation and its routed or struck variants), the window, the heading and the goal's altitude.
+        # an observation and its guided or struck variants), the window, the heading and the goal's altitude.
         key = (id(traj), id(obs.o_map), id(obs.o_known), obs.map_res_m, tuple(obs.map_origin_ned_m), obs.yaw_rad,
                float(obs.goal_ned_m[2]))
         hit = self._verdicts.get(key)

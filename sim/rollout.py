@@ -20,7 +20,6 @@ import numpy as np
 from control.setpoints import SetpointConfig, heading, sample
 from planner.observation import Observation, ObservationConfig, build_observation
 from planner.protocol import Planner
-from planner.route import routed
 from planner.trajectory import Trajectory
 from safety.decision import decide
 from safety.fallback import FallbackConfig
@@ -128,11 +127,9 @@ class Flight:
         return copy.deepcopy(self, memo={id(self.world): self.world, id(self.obs_cfg): self.obs_cfg,
                                          id(self.ep_cfg): self.ep_cfg, id(self.log): EpisodeLog()})
 
-    def sensed(self) -> Observation:
+    def observe(self) -> Observation:
         """The map source's window and the reference state now (re-anchored to the vehicle if it strayed), all
-        from the vehicle's estimate of its state, as onboard; the camera sees from the truth. The local target
-        on the straight segment toward the goal: :meth:`period` turns it round what blocks that way
-        (``route_clearance_m``) for every planner alike."""
+        from the vehicle's estimate of its state, as onboard; the camera sees from the truth."""
         state = self.dyn.estimate()
         ref_pos, ref_vel, ref_acc = self.traj.state(state.stamp_s)
         stray = float(np.linalg.norm(ref_pos - state.pos_ned_m))
@@ -148,15 +145,15 @@ class Flight:
         """Observe, plan, gate and fly one plan period; True when the flight ended in it (goal or collision)."""
         log, ep_cfg, dyn = self.log, self.ep_cfg, self.dyn
         state = dyn.estimate()
-        sensed = self.sensed()
-        t0 = time.perf_counter()  # the step's time counts the route, as onboard
-        obs = routed(sensed, self.obs_cfg.route_clearance_m)
+        obs = self.observe()
+        t0 = time.perf_counter()
         result = planner.plan(obs)
         d = decide(result, obs, self.gate, self.traj, ep_cfg.fallback)
         log.plan_ms.append((time.perf_counter() - t0) * 1e3)
         new, withheld, reason = d.new, d.withheld, d.reason
         log.event(state.stamp_s, "plan", source=result.source if new is not None else None, own=result.own and
-                  new is not None, reasons=[*result.reasons, *([reason] if d.gated else [])])
+                  new is not None, guided=result.guided,
+                  reasons=[*result.reasons, *([reason] if d.gated else [])])
         if new is None:
             log.event(state.stamp_s, "no_plan", fallback=d.fallback, reason=reason, gate=d.gated)
         self.traj = d.flown

@@ -18,6 +18,7 @@ import os
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +26,11 @@ import numpy as np
 from planner import quintic
 from planner.dt.amend import pushed_out
 from planner.dt.card import CardError, ModelCard, load_card
+from planner.dt.guide import guided_target
 from planner.dt.normalization import Normalization, symmetries, transform_actions, transform_maps, transform_xy
 from planner.dt.runtime import DTRuntimeConfig
 from planner.localgrid import LocalGrid
-from planner.observation import Observation, with_struck
+from planner.observation import Observation, target_velocity, with_struck
 from planner.protocol import PlanResult
 from planner.trajectory import Trajectory
 
@@ -155,6 +157,7 @@ class DTPlanner:
         o_map = obs.o_map  # the model's map; the plans are judged on the struck one
         if self.cfg.check_struck:
             obs = with_struck(obs)
+        obs, guided = self._guided(obs)
         raw = np.array(obs.o_target, dtype=float)
         if self.planar:
             raw[2::3] = 0.0  # as in its data
@@ -167,7 +170,7 @@ class DTPlanner:
         def result(plan: Trajectory | None, source: str = "plan", reasons: tuple[str, ...] = (),
                    withheld: Trajectory | None = None) -> PlanResult:
             timings["total"] = (time.perf_counter() - t0) * 1e3
-            return PlanResult(plan, self.name, source, reasons, withheld, timings)
+            return PlanResult(plan, self.name, source, guided, reasons, withheld, timings)
 
         if traj is None:
             self._ctx.pop()  # a bad output must not become context for the next step
@@ -190,6 +193,20 @@ class DTPlanner:
                 if fixed is not None:
                     return result(fixed, "repaired", tuple(reasons))
         return result(None, reasons=tuple(reasons), withheld=traj)
+
+    def _guided(self, obs: Observation) -> tuple[Observation, bool]:
+        """The observation with its local target turned round what blocks the straight way
+        (``guide_clearance_m``), and whether it was."""
+        if self.cfg.guide_clearance_m <= 0:
+            return obs, False
+        target = guided_target(obs, self.cfg.guide_clearance_m)
+        if target is None:
+            return obs, False
+        speed = float(np.linalg.norm(obs.target_vel_ned_m_s))
+        guided = replace(obs, local_target_ned_m=target,
+                         target_vel_ned_m_s=target_velocity(obs.pos_ned_m, target, speed))
+        LocalGrid.carry_over(obs, guided)
+        return guided, True
 
     def _trajectory(self, action: np.ndarray, obs: Observation) -> Trajectory:
         """The plan of a raw action (9,) a3..a5 from the observation's reference state."""

@@ -31,7 +31,12 @@ class DTRuntimeConfig:
     it, a vehicle stopped beside a pillar that the DT keeps pressing towards stays there (D30)."""
     repair_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 2.0})
     """Where a repair pushes the plan's samples: a little past the gate's clearance floor (0.3 m)."""
+    guide_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 1.0})
+    """When the straight way to the local target comes closer than this to a known obstacle, the DT is shown a
+    target at the same distance turned toward the farthest point in sight along the least-cost way round on the
+    local map (``planner.dt.guide``, D35), and its plans are judged against that target. 0 = off: the target on
+    the straight segment toward the goal, as in the training data."""
     check_struck: bool = True
-    """The repairs count occupied every cell that has held a camera return since it entered the map
+    """The repairs and the guide count occupied every cell that has held a camera return since it entered the map
     (``Observation.o_struck``), as the gate does; the DT still sees the map it was trained on (D36)."""
 

@@ -1,8 +1,8 @@
-"""The local grid's and the route's fast paths equal the plain computations they replace."""
+"""The local grid's and the guide's fast paths equal the plain computations they replace."""
 
 import numpy as np
 
-from planner import route
+from planner.dt import guide
 from planner.localgrid import LocalGrid, _any_column
 
 
@@ -39,7 +39,7 @@ def test_bilinear_equals_the_four_corner_formula():
 def _first_in_sight_by_line(grid, a_xy, cands, clearance_m):
     """One sight line at a time, each from ``np.linspace``."""
     for i, b_xy in enumerate(cands):
-        n = max(int(np.ceil(np.linalg.norm(b_xy - a_xy) / route._STEP_M)), 1)
+        n = max(int(np.ceil(np.linalg.norm(b_xy - a_xy) / guide._STEP_M)), 1)
         d = grid.distance(a_xy + np.linspace(0.0, 1.0, n + 1)[:, None] * (b_xy - a_xy))
         if np.all(d >= min(clearance_m, d[0]) - 1e-6):
             return i
@@ -56,7 +56,7 @@ def test_first_in_sight_equals_judging_one_line_at_a_time():
             cands = a + rng.uniform(-4.0, 4.0, (int(rng.integers(1, 40)), 2))
             for clearance in (0.2, 0.5):
                 want = _first_in_sight_by_line(grid, a, cands, clearance)
-                assert route._first_in_sight(grid, a, cands, clearance) == want
+                assert guide._first_in_sight(grid, a, cands, clearance) == want
                 found += want is not None
     assert found > 0
 
@@ -65,8 +65,8 @@ def test_sight_lines_are_linspace_lines():
     rng = np.random.default_rng(3)
     a = rng.uniform(-1, 1, 2)
     diff = rng.uniform(-3, 3, (6, 2))
-    n = np.array([max(int(np.ceil(np.linalg.norm(v) / route._STEP_M)), 1) for v in diff])
-    pts, first = route._sight_lines(a, diff, n)
+    n = np.array([max(int(np.ceil(np.linalg.norm(v) / guide._STEP_M)), 1) for v in diff])
+    pts, first = guide._sight_lines(a, diff, n)
     for i, v in enumerate(diff):
         line = a + np.linspace(0.0, 1.0, n[i] + 1)[:, None] * v
         assert np.array_equal(pts[first[i]:first[i] + n[i] + 1], line)
@@ -75,8 +75,8 @@ def test_sight_lines_are_linspace_lines():
 def test_steps_equal_the_norm_of_each_line():
     rng = np.random.default_rng(4)
     diff = rng.uniform(-4.0, 4.0, (300, 2))
-    diff[:20] = np.round(diff[:20] / route._STEP_M) * route._STEP_M  # lengths on whole steps
+    diff[:20] = np.round(diff[:20] / guide._STEP_M) * guide._STEP_M  # lengths on whole steps
     diff[20:30] = [[0.0, 0.0], [0.05, 0.0], [0.0, -0.1], [0.03, 0.04], [0.3, 0.4],
                    [1e-12, 0.0], [3.0, 4.0], [0.6, 0.8], [-0.15, 0.2], [2.4, 0.7]]
-    want = [max(int(np.ceil(np.linalg.norm(v) / route._STEP_M)), 1) for v in diff]
-    assert route._steps(diff).tolist() == want
+    want = [max(int(np.ceil(np.linalg.norm(v) / guide._STEP_M)), 1) for v in diff]
+    assert guide._steps(diff).tolist() == want

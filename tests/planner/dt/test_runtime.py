@@ -280,7 +280,7 @@ def test_a_dt_flight_logs_each_plan_step_with_how_the_plan_came_about(model):
     for e, r in zip(steps, results):
         flown = r.trajectory is not None
         assert e["source"] == (r.source if flown else None)
-        assert e["own"] == r.own and "guided" not in e and "widened" not in e
+        assert e["own"] == r.own and e["guided"] == r.guided and "widened" not in e
         assert e["reasons"] == list(r.reasons)
     no_plan = [e for e in log.events if e["kind"] == "no_plan"]
     assert len(no_plan) == sum(r.trajectory is None for r in results)

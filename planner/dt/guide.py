@@ -1,25 +1,19 @@
-"""The local target that follows a route on the map: turned round what blocks the straight way to it.
+"""A local target that points round what blocks the straight way (the DT planner's ``guide_clearance_m``).
 
-The straight local target lies on the segment toward the goal. With an obstacle on that segment a planner has to
-find its own way round, and in front of a pillar with the target straight behind it a learned model can keep
-pressing at the pillar: the gate withholds every plan and the vehicle stands still (docs/decisions.md D35, D77).
-Here the target keeps its distance but turns toward the farthest point in sight along the least-cost way to it on
-the local map, as EGO-Planner's A* guide path leads its optimizer round obstacles.
-
-The target is the observation's (``ObservationConfig.route_clearance_m``, D78): every place that builds the
-observations a planner flies on (the simulated flight, the onboard app, replay) turns them with :func:`routed`, so
-every planner is shown the same target, and nothing in it reads the RTG.
+The observation's local target lies on the straight segment toward the goal. With an obstacle on that segment
+the DT has to find its own way round, and in front of a pillar with the target straight behind it a model can
+keep pressing at the pillar: the plan check withholds every plan and the vehicle stands still (docs/decisions.md
+D35). Here the target keeps its distance but turns toward the farthest point in sight along the least-cost way to
+it on the local map, as EGO-Planner's A* guide path leads its optimizer round obstacles.
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 
 from planner.experts.common import grid_path, planning_target
 from planner.localgrid import LocalGrid
-from planner.observation import Observation, target_velocity, with_struck
+from planner.observation import Observation
 
 _STEP_M = 0.05
 """Spacing of the samples of a sight line."""
@@ -31,7 +25,7 @@ def in_sight(grid: LocalGrid, a_xy: np.ndarray, b_xy: np.ndarray, clearance_m: f
     return _first_in_sight(grid, a_xy, np.asarray(b_xy, dtype=float)[None], clearance_m) == 0
 
 
-def route_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> np.ndarray | None:
+def guided_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> np.ndarray | None:
     """The local target turned round what blocks the straight way to it (NED, (3,)), or None where the straight
     way is clear, the target is within reach of the vehicle's cell, or the map gives no way round.
 
@@ -39,8 +33,7 @@ def route_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> n
     metre where the clearance is at least ``clearance_m``, up to 1 + ``toll`` at an obstacle, so that a vehicle
     already inside that margin finds its way out; occupied cells are impassable. The new target lies toward the
     farthest vertex of that path, within the target's distance, that the vehicle sees in a straight line, at the
-    target's height, as far along that line as it stays in sight (at most the target's distance and inside the
-    window)."""
+    target's distance (or less, to stay inside the window) and height."""
     grid = LocalGrid.from_observation(obs)
     pos = np.asarray(obs.pos_ned_m, dtype=float)
     target = np.asarray(obs.local_target_ned_m, dtype=float)
@@ -64,40 +57,11 @@ def route_target(obs: Observation, clearance_m: float, toll: float = 100.0) -> n
     if first is None:
         return None
     p = cands[first]
-    near = float(np.linalg.norm(p - here))
-    u = (p - here) / near
-    # Turned, the target must still lie inside the window (as the straight one does, with a margin), and keep the
-    # clearance the route was found with: as far along u as the straight way stays in sight, at least to the
-    # vertex (D78: carried on to the straight target's distance, one in five landed beside an obstacle).
+    u = (p - here) / np.linalg.norm(p - here)
+    # Turned, the target must still lie inside the window (as the straight one does, with a margin).
     half = np.asarray(grid.shape2d) * grid.res / 2.0 - 2 * grid.res
-    far = min(reach, float(np.min(half / np.maximum(np.abs(u), 1e-9))))
-    dists = np.append(np.arange(far, near, -grid.res), min(near, far))
-    best = _first_in_sight(grid, here, here + dists[:, None] * u, clearance_m)
-    dist = float(dists[-1 if best is None else best])
+    dist = min(reach, float(np.min(half / np.maximum(np.abs(u), 1e-9))))
     return np.array([here[0] + dist * u[0], here[1] + dist * u[1], target[2]])
-
-
-def routed(obs: Observation, clearance_m: float) -> Observation:
-    """``obs`` with its local target turned by :func:`route_target` on its map with the struck cells (the map the
-    gate judges plans on), the target velocity turned with it at the same speed; ``obs`` itself where the straight
-    way is clear, there is no way round, or ``clearance_m`` is 0 (off: the straight segment). The maps and their
-    derived grids are shared, not computed again."""
-    if clearance_m <= 0:
-        return obs
-    struck = with_struck(obs)
-    target = route_target(struck, clearance_m)
-    if target is None:
-        return obs
-    speed = float(np.linalg.norm(obs.target_vel_ned_m_s))
-    change = {"local_target_ned_m": target,
-              "target_vel_ned_m_s": target_velocity(obs.pos_ned_m, target, speed)}
-    new = replace(obs, **change)
-    LocalGrid.carry_over(obs, new)
-    if struck is not obs:
-        new_struck = replace(struck, **change)
-        LocalGrid.carry_over(struck, new_struck)
-        new.derived["struck"] = new_struck
-    return new
 
 
 def _first_in_sight(grid: LocalGrid, a_xy: np.ndarray, cands: np.ndarray, clearance_m: float,
