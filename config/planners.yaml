@@ -32,12 +32,10 @@ vigo:                       # ViGO-style: guide points on a shortcut path, two-s
 dt:                         # the DT runtime around the model (the model itself is described by its card)
   threads: 1                # onnxruntime intra-op threads
   restart_withheld: true    # a withheld plan: restart the context from the newest step and ask again (D25)...
-  symmetric_retries: true   # ...then ask under the 7 other plane symmetries (D23)...
-  repair_iters: 4           # ...then push the DT's plan out to repair_clearance_m, up to 4 rounds (D30); 0 = off
-  repair_clearance_m: 0.35
+  symmetric_retries: true   # ...then ask under the 7 other plane symmetries (D23)
   guide_clearance_m: 0.35   # where the straight way to the local target comes this close to a mapped obstacle,
                             #   show the DT a target turned round it (D35); 0 = off
-  check_struck: true        # the repairs and guide count occupied every cell that has held a camera return (D36)
+  check_struck: true        # the guide counts occupied every cell that has held a camera return (D36)
 
 straight:                   # the non-learned baseline: a quintic cruising toward the local target
   speed_m_s: 0.8

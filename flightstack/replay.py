@@ -44,7 +44,7 @@ MODES = ("open-loop", "compare")
 ATOL = 1e-5
 """Coefficients, durations and stamps within this of the recorded ones are the same plan."""
 REQUIRED = ("/config", "/planner/step")
-RETIRED = {"dt": ("wide_clearance_m", "wide_guide_weight")}
+RETIRED = {"dt": ("wide_clearance_m", "wide_guide_weight", "repair_iters", "repair_clearance_m")}
 """Planner settings, by ``planners.yaml`` section, that a recording's ``/config`` may hold and this runtime does
 not have: a replay drops them from the recorded config and says so in its notes."""
 

@@ -58,8 +58,7 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
     thread); ``plan_step_ms``: the whole plan step as the loop flies it: the DT runtime's ``plan()`` (the networks,
     the quintic, the guide's path, the gate's check it asks) and the loop's gate check of what it returned;
     ``withheld_step_ms``: a whole plan step whose plan is withheld after a full context of accepted ones: the
-    plan, the restart from the newest step (D25), the 7 symmetric copies (D23) and the repair rounds (D30), all
-    checked and withheld."""
+    plan, the restart from the newest step (D25) and the 7 symmetric copies (D23), all checked and withheld."""
     _single_thread()
     import dataclasses
     import time
@@ -92,23 +91,20 @@ def bench_dt(model_dir: str, steps: int = 60, seed: int = 1000) -> dict[str, Any
         enc_ms.append((t1 - t0) * 1e3)
         fwd_ms.append((t1 - t0 + time.perf_counter() - t2) * 1e3)
     withheld_ms = []
-    # Every plan too fast: the plan, the restart, all 7 copies and every repair are withheld; the repair's target
-    # widened so that its rounds have samples to push (near obstacles, as when it runs in flight).
-    normal = planner.cfg
+    # Every plan too fast: the plan, the restart and all 7 copies are withheld.
     strict = Gate(dataclasses.replace(sim.episode.gate, max_speed_m_s=0.1), sim.episode.fallback).check
     for i in range(planner.k, planner.k + 10):  # a withheld step after a full context of accepted ones
-        planner.cfg, planner.check = normal, gate.check
+        planner.check = gate.check
         planner.reset(observations[0].goal_ned_m)
         for obs in observations[i - planner.k + 1:i]:
             planner.plan(obs)
-        planner.cfg = dataclasses.replace(normal, repair_clearance_m=normal.repair_clearance_m + 0.5)
         planner.check = strict
         planner.forget_latents(syms=range(1, 8))  # the copies' latents: none kept from before
         t0 = time.perf_counter()
         withheld = planner.plan(dataclasses.replace(observations[i]))
         withheld_ms.append((time.perf_counter() - t0) * 1e3)
         assert withheld.trajectory is None
-    planner.cfg, planner.check = normal, gate.check
+    planner.check = gate.check
     out = {"model": str(model_dir), "steps": len(ms),
            # the networks alone (encoder + DT forward), without the quintic, the guide and the gate
            "dt_step_ms": round(float(np.median(fwd_ms)), 3), "encoder_ms": round(float(np.median(enc_ms)), 3),

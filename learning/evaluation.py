@@ -106,14 +106,13 @@ def run_job(job: EvalJob) -> dict[str, Any]:
     row["progress"] = round(1.0 - float(np.linalg.norm(world.goal - np.asarray(log.pos[-1]))) / start_gap, 4)
     # Per plan step, from the planner's results as the rollout logged them: steps where the fallback flew
     # (no_plan; gated: the gate refused the planner's plan), that flew the planner's own first plan unmodified
-    # (own), the DT runtime's restart, symmetric copy or repair (D25, D23, D30), or whose local target was turned
+    # (own), the DT runtime's restart or symmetric copy (D25, D23), or whose local target was turned
     # round a blocked straight way (guided, D35).
     steps = [e for e in log.events if e["kind"] == "plan"]
     counts = {"no_plan": sum(e["source"] is None for e in steps),
               "gated": sum(1 for e in log.events if e["kind"] == "no_plan" and e.get("gate")),
               "own": sum(e["own"] for e in steps), "restart": sum(e["source"] == "restart" for e in steps),
               "symmetric": sum(e["source"] == "symmetric" for e in steps),
-              "repaired": sum(e["source"] == "repaired" for e in steps),
               "guided": sum(e["guided"] for e in steps)}
     for kind, n in counts.items():
         row[f"{kind}_steps"] = n
@@ -296,7 +295,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4),
                              "track_p99_m_mean": round(float(np.mean([r["track_p99_m"] for r in rs])), 4)}
-        for kind in ("no_plan", "gated", "own", "restart", "symmetric", "repaired", "guided",
+        for kind in ("no_plan", "gated", "own", "restart", "symmetric", "guided",
                      "near_time"):  # over all episodes
             s[f"{kind}_frac_all"] = round(float(np.mean([r[f"{kind}_frac"] for r in rs])), 4)
         for key in SUMMARY_KEYS:

@@ -133,7 +133,7 @@ def _rel(path: Path) -> str:
 
 
 PROVENANCE = (("own", "own plan"), ("no_plan", "no plan"), ("gated", "gate refused"), ("restart", "restart"),
-              ("symmetric", "symmetric copy"), ("repaired", "repaired"), ("guided", "guided"))
+              ("symmetric", "symmetric copy"), ("guided", "guided"))
 """The shares of plan steps by what flew, in the order the progress table gives them."""
 
 
@@ -289,9 +289,9 @@ def build_report(model_dir: Path, rtgs: tuple[float, ...], episodes: int, worker
         "Over all episodes, failed ones included (progress: share of the start–goal distance closed; time within "
         "0.5 m: share of the flight time the vehicle centre spent within 0.5 m of an obstacle surface). Then the "
         "shares of plan steps by what flew: own plan: the planner's first plan for the observation as sensed, "
-        "unmodified (for the DT: no restart, symmetric copy, repair or guided target); no plan: the "
+        "unmodified (for the DT: no restart, symmetric copy or guided target); no plan: the "
         "fallback flew; gate refused: of those, the steps where the planner returned a plan and the gate refused it; "
-        "restart, symmetric copy, repaired: the DT runtime's retries (D25, D23, D30); guided: the DT was shown a "
+        "restart, symmetric copy: the DT runtime's retries (D25, D23); guided: the DT was shown a "
         "target turned round a blocked straight way (D35):", "",
         *_progress_md(res["camera"], order_cam), "",
         "## Oracle sensing (ground-truth window), for comparison", "",

@@ -84,7 +84,7 @@ class Observation:
 
 def with_struck(obs: Observation) -> Observation:
     """The observation whose map also holds every cell that has held a camera return (``o_struck``): the map the
-    safety gate and the DT runtime's repairs and guide judge plans on; the same object for the same observation,
+    safety gate and the DT runtime's guide judge plans on; the same object for the same observation,
     and ``obs`` itself where there is nothing to add."""
     if obs.o_struck is None:
         return obs

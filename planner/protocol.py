@@ -11,7 +11,7 @@ import numpy as np
 from planner.observation import Observation
 from planner.trajectory import Trajectory
 
-SOURCES = ("plan", "restart", "symmetric", "repaired")
+SOURCES = ("plan", "restart", "symmetric")
 """How a returned trajectory came about: the planner's first answer (``plan``), or, for the DT runtime, its answer
 after the context restarted from the newest step, under another plane symmetry, or pushed out of the clearance
 floor."""
@@ -40,7 +40,7 @@ class PlanResult:
     @property
     def own(self) -> bool:
         """Whether a trajectory is returned and it is the planner's first answer to the observation as sensed,
-        as it came: no retry, repair or guided target."""
+        as it came: no retry or guided target."""
         return self.trajectory is not None and self.source == "plan" and not self.guided
 
     @property

@@ -7,7 +7,7 @@ training range are clamped, with one warning per new out-of-range request. A non
 so the fallback takes over.
 
 The runtime is handed the safety gate's check (``check``) and asks it of every plan it considers: the DT's own plan
-flies if it passes; where it is withheld the runtime tries its retries and repair (``DTRuntimeConfig``). Every
+flies if it passes; where it is withheld the runtime tries its retries (``DTRuntimeConfig``). Every
 result says which of them gave the plan (``PlanResult``).
 """
 
@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from planner import quintic
-from planner.dt.amend import pushed_out
 from planner.dt.card import CardError, ModelCard, load_card
 from planner.dt.guide import guided_target
 from planner.dt.normalization import Normalization, symmetries, transform_actions, transform_maps, transform_xy
@@ -65,7 +64,7 @@ def _passes(traj: Trajectory, obs: Observation) -> None:
 
 
 RETRIED = ("too_fast", "vertical", "unseen", "unsafe")
-"""The gate's reasons the retries and the repair answer (a non-finite answer is not retried)."""
+"""The gate's reasons the retries answer (a non-finite answer is not retried)."""
 
 
 class DTPlanner:
@@ -188,10 +187,6 @@ class DTPlanner:
                 sym = self._symmetric_retry(obs)
                 if sym is not None:
                     return result(sym, "symmetric", tuple(reasons))
-            if self.cfg.repair_iters > 0:
-                fixed = self._repaired(traj, obs)
-                if fixed is not None:
-                    return result(fixed, "repaired", tuple(reasons))
         return result(None, reasons=tuple(reasons), withheld=traj)
 
     def _guided(self, obs: Observation) -> tuple[Observation, bool]:
@@ -226,12 +221,6 @@ class DTPlanner:
         self._ctx.append(newest)
         traj, reject = self._ask(obs)
         return (withheld if traj is None else traj), reject
-
-    def _repaired(self, traj: Trajectory, obs: Observation) -> Trajectory | None:
-        """The plan pushed out to ``repair_clearance_m`` (``planner.dt.amend.pushed_out``), refit from the
-        observation's reference state, ``repair_iters`` rounds; the first round the gate passes, or None."""
-        return pushed_out(traj, LocalGrid.from_observation(obs), self.cfg.repair_clearance_m, self.cfg.repair_iters,
-                          lambda tail: self._trajectory(tail.ravel(), obs), lambda t: self.check(t, obs) is None)
 
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
         """The DT's answer to the context as it stands, checked: (its plan, why it may not fly or None), or

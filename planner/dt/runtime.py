@@ -1,4 +1,4 @@
-"""The onboard DT runtime's settings (``planners.yaml`` section ``dt``): the retries, the repair and the aids
+"""The onboard DT runtime's settings (``planners.yaml`` section ``dt``): the retries and the aids
 that stand between the learned model and the safety gate. None of them reads the RTG: only the model does. Plain
 data; no onnxruntime here.
 
@@ -25,18 +25,12 @@ class DTRuntimeConfig:
     7 plane symmetries (rotations and reflections the model was trained under, D18) and turn each answer back; of
     those that pass, fly the one ending nearest the local target. The learned model is not exactly symmetric, so
     the copies differ, and where "straight on" is withheld one of them may go round (D23)."""
-    repair_iters: int = field(default=4, metadata={"min": 0, "max": 20})
-    """When the plan, its restart and the symmetric retries are all withheld, the DT's (restarted) plan is pushed
-    out to ``repair_clearance_m``, up to this many rounds, and flown if it then passes the gate; 0 = off. Without
-    it, a vehicle stopped beside a pillar that the DT keeps pressing towards stays there (D30)."""
-    repair_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 2.0})
-    """Where a repair pushes the plan's samples: a little past the gate's clearance floor (0.3 m)."""
     guide_clearance_m: float = field(default=0.35, metadata={"min": 0.0, "max": 1.0})
     """When the straight way to the local target comes closer than this to a known obstacle, the DT is shown a
     target at the same distance turned toward the farthest point in sight along the least-cost way round on the
     local map (``planner.dt.guide``, D35), and its plans are judged against that target. 0 = off: the target on
     the straight segment toward the goal, as in the training data."""
     check_struck: bool = True
-    """The repairs and the guide count occupied every cell that has held a camera return since it entered the map
+    """The guide counts occupied every cell that has held a camera return since it entered the map
     (``Observation.o_struck``), as the gate does; the DT still sees the map it was trained on (D36)."""
 

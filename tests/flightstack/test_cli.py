@@ -89,7 +89,7 @@ def test_results_flies_the_planners_config_it_is_given_and_hands_its_path_to_the
     import learning.results as results
 
     cfg = tmp_path / "planners.yaml"
-    cfg.write_text("dt:\n  repair_iters: 7\n  symmetric_retries: false\n")
+    cfg.write_text("dt:\n  guide_clearance_m: 0.2\n  symmetric_retries: false\n")
     seen = {}
 
     def fake_report(model, rtgs, episodes, workers, runs, out, sim, pcfg, switch, planners_config=None, readme=None,
@@ -101,9 +101,9 @@ def test_results_flies_the_planners_config_it_is_given_and_hands_its_path_to_the
     monkeypatch.setattr(results, "build_report", fake_report)
     out = tmp_path / "docs" / "results.md"
     assert main(["results", "--planners-config", str(cfg), "--out", str(out), "--runs", str(tmp_path / "r")]) == 0
-    assert seen["pcfg"].dt.repair_iters == 7 and not seen["pcfg"].dt.symmetric_retries and seen["named"] == cfg
+    assert seen["pcfg"].dt.guide_clearance_m == 0.2 and not seen["pcfg"].dt.symmetric_retries and seen["named"] == cfg
     assert main(["results", "--out", str(out), "--runs", str(tmp_path / "r")]) == 0
-    assert seen["pcfg"].dt.repair_iters == 4 and seen["named"] is None  # the shipped runtime, named as such
+    assert seen["pcfg"].dt.guide_clearance_m == 0.35 and seen["named"] is None  # the shipped runtime, named as such
     assert seen["resume"] is False
     knob = load_card(DEFAULT_MODEL, check_graphs=False).rtg_knob  # the default rows span the card's knob
     assert seen["rtgs"][0] == knob.safe and seen["rtgs"][-1] == knob.efficient and len(seen["rtgs"]) == 6

@@ -17,7 +17,7 @@ def _of(pcfg: PlannersConfig | None = None, sim: SimConfig | None = None) -> dic
 def test_dt_runtime_settings_do_not_block_a_resume(tmp_path):
     base = PlannersConfig()
     prepare(tmp_path, _of(base))
-    retuned_dt = dataclasses.replace(base, dt=dataclasses.replace(base.dt, repair_iters=base.dt.repair_iters + 1))
+    retuned_dt = dataclasses.replace(base, dt=dataclasses.replace(base.dt, threads=base.dt.threads + 1))
     assert _of(retuned_dt) == _of(base)  # only the DT reads it: the settings that decide a resume are the same
     before = (tmp_path / SETTINGS_FILE).read_bytes()
     prepare(tmp_path, _of(retuned_dt))  # the experts fly the same: resumes, the settings left as they were
@@ -89,10 +89,10 @@ def test_collect_flies_the_planners_config_it_is_given(tmp_path, monkeypatch, ca
 
     monkeypatch.setattr(collection, "collect", fake_collect)
     p = tmp_path / "planners.yaml"
-    p.write_text("dt:\n  repair_iters: 2\nego:\n  speed_m_s: 0.7\n")
+    p.write_text("dt:\n  threads: 2\nego:\n  speed_m_s: 0.7\n")
     args = ["collect", "--trajectories", "1", "--out", str(tmp_path / "d"), "--no-progress"]
     assert main([*args, "--planners-config", str(p)]) == 0
-    assert seen["pcfg"].dt.repair_iters == 2 and seen["pcfg"].ego.speed_m_s == 0.7
+    assert seen["pcfg"].dt.threads == 2 and seen["pcfg"].ego.speed_m_s == 0.7
     assert main(args) == 0 and seen["pcfg"] == PlannersConfig()  # without it: config/planners.yaml
     p.write_text("ego:\n  speed: 0.7\n")
     capsys.readouterr()

@@ -139,5 +139,5 @@ def test_the_report_draws_the_frontier_and_names_the_runtime_it_flew(tmp_path, m
         assert f"![frontier-{suite}.png](report/frontier-{suite}.png)" in text
     frontier = [c for c in report["claims"]["camera"] if "for every straight speed" in c["claim"]]
     assert len(frontier) == 2 and not any("straight speed" in c["claim"] for c in report["claims"]["oracle"])
-    assert f'"repair_iters": {pcfg.dt.repair_iters}' in text and '"gate"' in text  # the runtime flown, named
+    assert f'"guide_clearance_m": {pcfg.dt.guide_clearance_m}' in text and '"gate"' in text  # the runtime flown, named
     assert "| Straight (0.6 m/s) |" in text and "--straight-speeds 0.6,0.8,1,1.2" in text

@@ -1,5 +1,5 @@
 """The onboard DT runtime (planner/dt/policy.py) on the tiny trained model: what each plan step returns
-(``PlanResult``), the gate's check it is handed and its retries (restart, symmetric copies, repair); its results
+(``PlanResult``), the gate's check it is handed and its retries (restart, symmetric copies); its results
 through the RTG schedule and in a flight's log."""
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from planner import quintic
 from planner.dt.policy import DTPlanner
 from planner.dt.rtg_schedule import ScheduledRTG
 from planner.dt.runtime import DTRuntimeConfig
-from planner.localgrid import LocalGrid
 from planner.observation import ObservationConfig, build_observation
 from safety.gate import Gate, GateConfig
 
@@ -21,8 +20,8 @@ OBS_CFG = ObservationConfig()
 ORIGIN = np.array([-3.9, -3.9, -1.9])
 EMPTY = np.zeros(OBS_CFG.shape, np.uint8)
 HERE = (1.05, 1.05, -1.5)
-NO_RETRIES = DTRuntimeConfig(symmetric_retries=False, repair_iters=0)
-"""The DT's plan as it is: no retry and no repair."""
+NO_RETRIES = DTRuntimeConfig(symmetric_retries=False)
+"""The DT's plan as it is: no symmetric retry."""
 
 
 def _rest_obs(o_map, pos=HERE, vel=(0.0, 0.0, 0.0), goal=(20.0, 1.0, -1.5), yaw=None, stamp=0.0):
@@ -191,24 +190,6 @@ def test_withheld_plan_is_replaced_by_a_symmetric_copy_that_passes(model):
     np.testing.assert_array_equal(p._ctx[-1][2], obs.o_target)
 
 
-def test_withheld_plan_is_pushed_out_of_the_clearance_floor_and_slides_past(model):
-    _, _, out = model
-    # A pillar of radius 0.3 m, 0.8 m ahead (+x) and 0.4 m to the left (-y): straight on passes 0.1 m from it.
-    obs = _rest_obs(_pillar(1.85, 0.65))
-    off = _dt(out, NO_RETRIES, GateConfig(), _Ahead).plan(obs)
-    assert off.trajectory is None and off.reason == "unsafe"
-    result = _dt(out, dataclasses.replace(NO_RETRIES, repair_iters=4), GateConfig(), _Ahead).plan(obs)
-    assert result.source == "repaired" and result.reasons == ("unsafe",)
-    plan = result.trajectory
-    assert Gate().check(plan, obs) is None  # it passed the whole check
-    grid = LocalGrid.from_observation(obs)
-    samples = plan.sample(np.linspace(0.0, 2.0, 81))
-    assert grid.distance(samples[:, :2]).min() >= GateConfig().min_clearance_m - 0.01  # between the samples
-    end = _end(plan, obs)
-    assert end[0] > 0.5 and end[1] > 0.1  # still on the way, sliding to the pillar's open (right, +y) side
-    np.testing.assert_allclose(plan.state(0.0)[0], obs.pos_ned_m, atol=1e-9)  # from the reference state
-
-
 def test_scheduled_rtg_switches_mid_flight_and_a_new_flight_starts_over(model):
     _, _, out = model
     dt = DTPlanner(out, rtg=0.0)
@@ -285,7 +266,7 @@ def test_a_dt_flight_logs_each_plan_step_with_how_the_plan_came_about(model):
     no_plan = [e for e in log.events if e["kind"] == "no_plan"]
     assert len(no_plan) == sum(r.trajectory is None for r in results)
     assert not any(e["gate"] for e in no_plan)  # the DT asked the same gate: nothing it returned was refused
-    counts = {s: sum(e["source"] == s for e in steps) for s in ("plan", "restart", "symmetric", "repaired")}
+    counts = {s: sum(e["source"] == s for e in steps) for s in ("plan", "restart", "symmetric")}
     assert counts["symmetric"] >= 1 and counts["restart"] >= 1
     assert steps[0]["source"] == "symmetric" and steps[0]["reasons"] == ["unseen"]
     assert next(e["reasons"] for e in steps if e["source"] == "restart") == ["unsafe"]
