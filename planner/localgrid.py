@@ -97,19 +97,9 @@ class LocalGrid:
         edt = ndimage.distance_transform_edt(padded)[1:-1, 1:-1] * self.res
         return np.maximum(edt - self.res * np.sqrt(0.5), 0.0)
 
-    @cached_property
-    def _grad(self) -> tuple[np.ndarray, np.ndarray]:
-        gx, gy = np.gradient(self.clearance, self.res)
-        return gx, gy
-
     def distance(self, xy: np.ndarray) -> np.ndarray:
         """Clearance (m) at horizontal points (n, 2), bilinear; outside the window: the nearest edge cell's."""
         return self._bilinear(self.clearance, xy)
-
-    def distance_gradient(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Clearance (n,) and its gradient (n, 2) at horizontal points."""
-        gx, gy = self._grad
-        return self._bilinear(self.clearance, xy), np.stack([self._bilinear(gx, xy), self._bilinear(gy, xy)], 1)
 
     def _bilinear(self, field: np.ndarray, xy: np.ndarray) -> np.ndarray:
         f = (np.atleast_2d(xy)[:, :2] - self.origin[:2]) / self.res - 0.5

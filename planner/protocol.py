@@ -13,8 +13,7 @@ from planner.trajectory import Trajectory
 
 SOURCES = ("plan", "restart", "symmetric")
 """How a returned trajectory came about: the planner's first answer (``plan``), or, for the DT runtime, its answer
-after the context restarted from the newest step, under another plane symmetry, or pushed out of the clearance
-floor."""
+after the context restarted from the newest step, or under another plane symmetry."""
 
 
 @dataclass(frozen=True)

@@ -69,7 +69,7 @@ def test_fit_tail_with_an_acceleration_weight_trades_a_little_miss_for_a_gentler
     head = quintic.head_from_state(np.zeros(3), np.array([0.8, 0.0, 0.0]), np.zeros(3))
     tau = np.linspace(0.2, 2.0, 10)
     pts = np.stack([0.8 * tau, np.zeros_like(tau), np.zeros_like(tau)], axis=1)
-    pts[7:, 1] += 0.3  # the last samples pushed sideways, as a repair does
+    pts[7:, 1] += 0.3  # the last samples pushed sideways
     fine = np.linspace(0.0, 2.0, 81)
 
     def peak_acc(tail):
