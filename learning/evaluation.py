@@ -66,6 +66,10 @@ class EvalJob:
         return label
 
 
+STEP_KINDS = ("no_plan", "gated", "own", "restart", "symmetric", "guided")
+"""What flew at a plan step, as each episode row counts it (``<kind>_steps``, ``<kind>_frac``)."""
+
+
 def episode_name(suite: str, seed: int, label: str) -> str:
     label = label.replace("straight@", "straight-speed")
     return f"{suite}-{seed}-{label.replace('@', '-rtg').replace('>', '-to')}"
@@ -114,6 +118,7 @@ def run_job(job: EvalJob) -> dict[str, Any]:
               "own": sum(e["own"] for e in steps), "restart": sum(e["source"] == "restart" for e in steps),
               "symmetric": sum(e["source"] == "symmetric" for e in steps),
               "guided": sum(e["guided"] for e in steps)}
+    assert tuple(counts) == STEP_KINDS
     for kind, n in counts.items():
         row[f"{kind}_steps"] = n
         row[f"{kind}_frac"] = round(n / max(row["n_plans"], 1), 4)
@@ -295,8 +300,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                              "flight_dist_all_m": round(float(np.mean([r["flight_dist_m"] for r in rs])), 3),
                              "min_clearance_m_worst": round(min(r["min_clearance_m"] for r in rs), 4),
                              "track_p99_m_mean": round(float(np.mean([r["track_p99_m"] for r in rs])), 4)}
-        for kind in ("no_plan", "gated", "own", "restart", "symmetric", "guided",
-                     "near_time"):  # over all episodes
+        for kind in (*STEP_KINDS, "near_time"):  # over all episodes
             s[f"{kind}_frac_all"] = round(float(np.mean([r[f"{kind}_frac"] for r in rs])), 4)
         for key in SUMMARY_KEYS:
             vals = [r[key] for r in ok if r.get(key) is not None]
