@@ -34,9 +34,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     co.add_argument("--on-policy", default=None, metavar="MODEL_DIR",
                     help="fly this DT model instead and label each of its steps with the expert's branch "
                          "(DAgger, docs/decisions.md D43)")
+    co.add_argument("--teacher", default=None, metavar="MODEL_DIR",
+                    help="the DT runtime of the planners config, aids on, flies this model in the experts' place; "
+                         "its flights are labelled as an expert's (docs/decisions.md D82)")
     co.add_argument("--on-policy-rtg", default=None, metavar="LO,HI",
-                    help="with --on-policy: the DT's RTG, drawn per trajectory within [LO, HI] (default: the "
-                         "model card's knob, safe end to efficient end)")
+                    help="with --on-policy or --teacher: the DT's RTG, drawn per trajectory within [LO, HI] "
+                         "(default: the model card's knob, safe end to efficient end)")
     co.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     tr = sub.add_parser("train", help="train the autoencoder and the DT, export ONNX and the model card")
@@ -93,11 +96,14 @@ def cmd_collect(args: argparse.Namespace) -> int:
     planners = load_planners_config(args.planners_config)
     # A branch flies the action's whole horizon (2 s = 4 plan periods at 2 Hz).
     on_policy = _on_policy(args, max(1, round(cfg.horizon_s * sim.episode.plan_rate_hz)))
+    teacher = _flown_dt(args, "--teacher", args.teacher)
+    if on_policy is not None and teacher is not None:
+        raise UsageError("--on-policy and --teacher: choose one (the DT is labelled by experts, or labels itself)")
     t0 = time.perf_counter()
     try:
         manifest = collect(args.trajectories, suites, Path(args.out), args.seed, args.sensing, args.workers, cfg,
                            sim, planners, ray_address=args.ray,
-                           progress=not args.no_progress, on_policy=on_policy)
+                           progress=not args.no_progress, on_policy=on_policy, teacher=teacher)
     except CollectError as exc:
         raise UsageError(str(exc)) from None
     summary = {k: manifest[k] for k in ("trajectories", "steps", "bytes_per_step", "digest")}
@@ -112,14 +118,20 @@ def cmd_collect(args: argparse.Namespace) -> int:
 def _on_policy(args: argparse.Namespace, branch_steps: int) -> dict | None:
     """``--on-policy``'s settings for the collection (the model named by its ONNX hashes, so that resuming
     with another model is refused)."""
-    if args.on_policy is None:
+    flown = _flown_dt(args, "--on-policy", args.on_policy)
+    return None if flown is None else {**flown, "branch_steps": branch_steps}
+
+
+def _flown_dt(args: argparse.Namespace, flag: str, model: str | None) -> dict | None:
+    """The DT a collection flies (``--on-policy``, ``--teacher``): its model, ONNX hashes and RTG range."""
+    if model is None:
         return None
     from planner.dt.card import CardError, load_card
 
     try:
-        card = load_card(Path(args.on_policy))
+        card = load_card(Path(model))
     except (CardError, FileNotFoundError) as exc:
-        raise UsageError(f"--on-policy {args.on_policy}: {exc}") from None
+        raise UsageError(f"{flag} {model}: {exc}") from None
     if args.on_policy_rtg is None:
         lo, hi = card.rtg_knob.safe, card.rtg_knob.efficient
     else:
@@ -129,8 +141,7 @@ def _on_policy(args: argparse.Namespace, branch_steps: int) -> dict | None:
             raise UsageError(f"--on-policy-rtg: expected LO,HI, got {args.on_policy_rtg!r}") from None
     if not lo <= hi:
         raise UsageError(f"--on-policy-rtg: LO must not exceed HI, got {lo},{hi}")
-    return {"model": str(Path(args.on_policy)), "onnx_sha256": card["onnx_sha256"], "rtg": [lo, hi],
-            "branch_steps": branch_steps}
+    return {"model": str(Path(model)), "onnx_sha256": card["onnx_sha256"], "rtg": [lo, hi]}
 
 
 def cmd_probe(args: argparse.Namespace) -> int:

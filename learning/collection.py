@@ -81,9 +81,10 @@ def step_record(meta: dict[str, Any], steps: list[Observation], action: np.ndarr
 
 
 def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,
-            on_policy: dict[str, Any] | None = None) -> tuple[str, bytes, dict]:
-    """Fly one expert trajectory (or with ``on_policy``, one relabelled DT flight); returns (name, encoded
-    record, summary)."""
+            on_policy: dict[str, Any] | None = None, teacher: dict[str, Any] | None = None
+            ) -> tuple[str, bytes, dict]:
+    """Fly one expert trajectory (with ``teacher``, the DT runtime flies as the expert; with ``on_policy``, one
+    relabelled DT flight); returns (name, encoded record, summary)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if on_policy is not None:
         return fly_on_policy_job(job, sim, pcfg, cfg, on_policy)
@@ -98,12 +99,17 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
         flown.append(traj)
 
     sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
-    style = draw_style(job, cfg)
-    planner = Perturbed(make_planner(job.expert, styled(pcfg, job.expert, style)), world.distance, cfg,
-                        perturb_rng(job), active=perturbs(job, cfg))
+    if teacher is None:
+        style, taught = draw_style(job, cfg), {}
+        inner = make_planner(job.expert, styled(pcfg, job.expert, style))
+    else:  # the DT runtime with its aids, at a drawn RTG, asking the gate the loop flies it through
+        style, taught = {}, {"teacher": {"model": str(teacher["model"]), "rtg": on_policy_rtg(job, teacher["rtg"])}}
+        inner = make_planner("dt", pcfg, teacher["model"], rtg=taught["teacher"]["rtg"],
+                             gate=Gate(sim.episode.gate, sim.episode.fallback))
+    planner = Perturbed(inner, world.distance, cfg, perturb_rng(job), active=perturbs(job, cfg))
     log = fly(world, planner, sensing, sim.observation, sim.episode, sim.dynamics, seed=job.index, on_step=record)
     perturbed = np.array(planner.flags, bool)
-    meta = {**job_meta(job, sim, cfg, start, goal, log, style), "perturbed_steps": int(perturbed.sum())}
+    meta = {**job_meta(job, sim, cfg, start, goal, log, style), "perturbed_steps": int(perturbed.sum()), **taught}
     executed = fit_actions(steps, [Trajectory.hold(0.0, world.start), *(p for p in flown if p is not None)], cfg)
     rec = step_record(meta, steps, executed, perturbed=perturbed)
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
@@ -140,10 +146,12 @@ def fly_on_policy_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, 
 
 
 def _settings(suites: list[str], seed: int, sensing: str, cfg: CollectConfig, sim: SimConfig,
-              pcfg: PlannersConfig, on_policy: dict[str, Any] | None = None) -> dict[str, Any]:
-    if on_policy is not None:  # the DT flies: its runtime and every episode setting shape the record
+              pcfg: PlannersConfig, on_policy: dict[str, Any] | None = None,
+              teacher: dict[str, Any] | None = None) -> dict[str, Any]:
+    if on_policy is not None or teacher is not None:  # the DT flies: its runtime and every setting shape the record
+        flown = {"on_policy": on_policy} if teacher is None else {"teacher": teacher}
         return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": to_dict(sim),
-                "planners": to_dict(pcfg), "on_policy": on_policy}
+                "planners": to_dict(pcfg), **flown}
     # Only the experts fly here: the DT runtime section, and sim settings only the DT's runtime reads, do not
     # change what is recorded (so that adding such a setting leaves an existing collection resumable).
     return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": _experts_view(sim),
@@ -210,16 +218,22 @@ def _ray(jobs: list[TrajectoryJob], address: str, args: tuple) -> Iterator[tuple
 
 def collect(n: int, suites: list[str], out: Path, seed: int, sensing: str, workers: int, cfg: CollectConfig,
             sim: SimConfig, pcfg: PlannersConfig, ray_address: str | None = None,
-            progress: bool = True, on_policy: dict[str, Any] | None = None) -> dict[str, Any]:
+            progress: bool = True, on_policy: dict[str, Any] | None = None,
+            teacher: dict[str, Any] | None = None) -> dict[str, Any]:
     """Collect ``n`` trajectories into ``out`` (resuming), then write the manifest. ``on_policy``
-    (``{"model", "onnx_sha256", "rtg": [lo, hi], "branch_steps"}``): relabelled DT flights instead."""
-    settings = _settings(suites, seed, sensing, cfg, sim, pcfg, on_policy)
+    (``{"model", "onnx_sha256", "rtg": [lo, hi], "branch_steps"}``): relabelled DT flights instead; ``teacher``
+    (``{"model", "onnx_sha256", "rtg": [lo, hi]}``): the DT runtime flies every trajectory as its expert."""
+    if on_policy is not None and teacher is not None:
+        raise CollectError("a collection flies the DT either relabelled (on_policy) or as the teacher, not both")
+    settings = _settings(suites, seed, sensing, cfg, sim, pcfg, on_policy, teacher)
     prepare(out, settings)
     jobs = plan_jobs(n, suites, seed, sensing, cfg)
+    if teacher is not None:
+        jobs = [dataclasses.replace(j, expert="dt") for j in jobs]
     todo = [j for j in jobs if not (out / TRAJ_DIR / f"{j.name}.npz").exists()]
     if len(todo) < len(jobs):
         print(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} trajectories already collected", file=sys.stderr)
-    args = (sim, pcfg, cfg, on_policy)
+    args = (sim, pcfg, cfg, on_policy, teacher)
     stream = _ray(todo, ray_address, args) if ray_address else _local(todo, workers, args)
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="collect", unit="traj", disable=not progress,
                file=sys.stderr)

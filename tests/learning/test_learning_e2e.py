@@ -275,3 +275,37 @@ def test_on_policy_collection_labels_the_dts_flight_and_trains_beside_expert_dat
     assert "other settings (on_policy differ)" in capsys.readouterr().err
     assert main([*args[:-5], "--on-policy", str(root / "nothing"), "--no-progress"]) == 2
     assert "--on-policy" in capsys.readouterr().err
+
+
+def test_teacher_collection_records_the_dt_runtimes_flights_as_an_experts(model, capsys):
+    from learning.train_data import load_steps
+
+    root, data, out = model
+    taught = root / "teacher"
+    sim = root / "teacher_sim.yaml"
+    sim.write_text("episode: {time_limit_s: 4.0}\n")
+    args = ["collect", "--suite", "grid", "--trajectories", "2", "--out", str(taught), "--workers", "1", "--sensing",
+            "oracle", "--seed", "680000", "--config", str(root / "collect.yaml"), "--sim-config", str(sim),
+            "--teacher", str(out), "--on-policy-rtg", "5,6", "--no-progress"]
+    assert main(args) == 0
+    capsys.readouterr()
+    manifest = load_manifest(taught)
+    assert manifest["trajectories"] == 2 and set(manifest["per_expert"]) == {"dt"}
+    assert manifest["settings"]["teacher"]["onnx_sha256"] == load_card(out)["onnx_sha256"]
+    assert "on_policy" not in manifest["settings"] and not any(f.get("on_policy") for f in manifest["files"])
+    for f in trajectory_files(taught):
+        rec = decode(f)
+        assert rec.meta["expert"] == "dt" and 5.0 <= rec.meta["teacher"]["rtg"] <= 6.0
+        assert rec.branch_cells is None and rec.steps == 8  # an expert's record: 4 s at 2 Hz
+        assert np.all(np.isfinite(rec.action)) and rec.perturbed.shape == (8,)
+        assert rec.meta["teacher"]["model"] == str(out) and rec.meta["style"] == {}
+    with pytest.raises(ValueError, match="no trajectories"):  # like an expert's, a flight that timed out does not train
+        load_steps(taught, 2)
+    # Resuming with other settings is refused; a directory without a model is named; the DT is flown one way
+    # or the other, not both.
+    assert main([*args[:-2], "7,8", "--no-progress"]) == 2
+    assert "other settings (teacher differ)" in capsys.readouterr().err
+    assert main([*args[:-5], "--teacher", str(data), "--no-progress"]) == 2
+    assert "--teacher" in capsys.readouterr().err
+    assert main([*args, "--on-policy", str(out)]) == 2
+    assert "choose one" in capsys.readouterr().err
