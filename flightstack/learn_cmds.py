@@ -9,7 +9,7 @@ import os
 import time
 from pathlib import Path
 
-from core.config import CONFIG_DIR, load
+from core.config import CONFIG_DIR, load, to_dict
 from flightstack.usage import UsageError, check_out_dir, command_line
 
 
@@ -35,8 +35,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     help="fly this DT model instead and label each of its steps with the expert's branch "
                          "(DAgger, docs/decisions.md D43)")
     co.add_argument("--teacher", default=None, metavar="MODEL_DIR",
-                    help="the DT runtime of the planners config, aids on, flies this model in the experts' place; "
-                         "its flights are labelled as an expert's (docs/decisions.md D82)")
+                    help="this model in the DT runtime of --teacher-config flies in the experts' place and its "
+                         "flights are labelled as an expert's; with --on-policy it labels the DT's steps with its "
+                         "branches instead of an expert (docs/decisions.md D82)")
+    co.add_argument("--teacher-config", default=None, metavar="YAML",
+                    help="with --teacher: the planners YAML whose DT runtime the teacher flies "
+                         "(default: config/planners.yaml, its aids on)")
     co.add_argument("--on-policy-rtg", default=None, metavar="LO,HI",
                     help="with --on-policy or --teacher: the DT's RTG, drawn per trajectory within [LO, HI] "
                          "(default: the model card's knob, safe end to efficient end)")
@@ -97,8 +101,11 @@ def cmd_collect(args: argparse.Namespace) -> int:
     # A branch flies the action's whole horizon (2 s = 4 plan periods at 2 Hz).
     on_policy = _on_policy(args, max(1, round(cfg.horizon_s * sim.episode.plan_rate_hz)))
     teacher = _flown_dt(args, "--teacher", args.teacher)
-    if on_policy is not None and teacher is not None:
-        raise UsageError("--on-policy and --teacher: choose one (the DT is labelled by experts, or labels itself)")
+    if teacher is not None:
+        teacher["runtime"] = to_dict(load_planners_config(args.teacher_config).dt)
+        if on_policy is not None:  # the teacher labels the on-policy DT's steps; it flies at that flight's RTG
+            labeller = {k: teacher[k] for k in ("model", "onnx_sha256", "runtime")}
+            on_policy, teacher = {**on_policy, "teacher": labeller}, None
     t0 = time.perf_counter()
     try:
         manifest = collect(args.trajectories, suites, Path(args.out), args.seed, args.sensing, args.workers, cfg,

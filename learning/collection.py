@@ -102,10 +102,9 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
     if teacher is None:
         style, taught = draw_style(job, cfg), {}
         inner = make_planner(job.expert, styled(pcfg, job.expert, style))
-    else:  # the DT runtime with its aids, at a drawn RTG, asking the gate the loop flies it through
+    else:
         style, taught = {}, {"teacher": {"model": str(teacher["model"]), "rtg": on_policy_rtg(job, teacher["rtg"])}}
-        inner = make_planner("dt", pcfg, teacher["model"], rtg=taught["teacher"]["rtg"],
-                             gate=Gate(sim.episode.gate, sim.episode.fallback))
+        inner = teacher_planner(teacher, sim, pcfg, taught["teacher"]["rtg"])
     planner = Perturbed(inner, world.distance, cfg, perturb_rng(job), active=perturbs(job, cfg))
     log = fly(world, planner, sensing, sim.observation, sim.episode, sim.dynamics, seed=job.index, on_step=record)
     perturbed = np.array(planner.flags, bool)
@@ -116,6 +115,14 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
                                    "wall_s": log.wall_s}
 
 
+def teacher_planner(teacher: dict[str, Any], sim: SimConfig, pcfg: PlannersConfig, rtg: float) -> Any:
+    """The teacher (``collect --teacher``): its model in its own DT runtime (``teacher["runtime"]``, the aids of
+    the teacher's planners config), at ``rtg``, asking the gate the loop flies it through."""
+    runtime = dataclasses.replace(pcfg.dt, **teacher["runtime"])
+    return make_planner("dt", dataclasses.replace(pcfg, dt=runtime), teacher["model"], rtg=rtg,
+                        gate=Gate(sim.episode.gate, sim.episode.fallback))
+
+
 def on_policy_rtg(job: TrajectoryJob, rtg: tuple[float, float]) -> float:
     """The RTG the DT flies trajectory ``job`` at (a seeded uniform draw within ``rtg``)."""
     return round(float(np.random.default_rng([job.world_seed, job.index, 23]).uniform(*rtg)), 4)
@@ -124,22 +131,29 @@ def on_policy_rtg(job: TrajectoryJob, rtg: tuple[float, float]) -> float:
 def fly_on_policy_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,
                       on_policy: dict[str, Any]) -> tuple[str, bytes, dict]:
     """Fly the DT (``on_policy["model"]``, at a drawn RTG) and label each of its steps with a branch flown by
-    the job's expert in its drawn style (``learning/onpolicy.py``)."""
+    the job's expert in its drawn style (``learning/onpolicy.py``), or by ``on_policy["teacher"]`` at the same
+    RTG (one teacher, its context reset at each branch)."""
     from learning.onpolicy import fly_relabelled
 
     t0 = time.perf_counter()
     world, start, goal = job_world(job, sim, cfg)
     sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
-    style = draw_style(job, cfg)
-    expert = make_planner(job.expert, styled(pcfg, job.expert, style))
     rtg = on_policy_rtg(job, tuple(on_policy["rtg"]))
+    if "teacher" in on_policy:
+        style, teacher = {}, teacher_planner(on_policy["teacher"], sim, pcfg, rtg)
+        make_expert = lambda: teacher  # noqa: E731 (each branch resets its context: branch_label)
+    else:
+        style = draw_style(job, cfg)
+        expert = make_planner(job.expert, styled(pcfg, job.expert, style))
+        make_expert = lambda: copy.deepcopy(expert)  # noqa: E731
     dt = make_planner("dt", pcfg, on_policy["model"], rtg=rtg, gate=Gate(sim.episode.gate, sim.episode.fallback))
-    run = fly_relabelled(world, dt, lambda: copy.deepcopy(expert), sensing, sim.observation, sim.episode,
+    run = fly_relabelled(world, dt, make_expert, sensing, sim.observation, sim.episode,
                          sim.dynamics, cfg, int(on_policy["branch_steps"]), seed=job.index)
     log = run.log
     labelled = int(np.isfinite(run.action).all(axis=1).sum())
     meta = {**job_meta(job, sim, cfg, start, goal, log, style),
-            "on_policy": {"model": str(on_policy["model"]), "rtg": rtg, "labelled_steps": labelled}}
+            "on_policy": {"model": str(on_policy["model"]), "rtg": rtg, "labelled_steps": labelled,
+                          **({"teacher": str(on_policy["teacher"]["model"])} if "teacher" in on_policy else {})}}
     rec = step_record(meta, run.steps, run.action, branch_cells=run.branch_cells, branch_pos=run.branch_pos)
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
                                    "wall_s": round(time.perf_counter() - t0, 2)}
@@ -228,7 +242,7 @@ def collect(n: int, suites: list[str], out: Path, seed: int, sensing: str, worke
     settings = _settings(suites, seed, sensing, cfg, sim, pcfg, on_policy, teacher)
     prepare(out, settings)
     jobs = plan_jobs(n, suites, seed, sensing, cfg)
-    if teacher is not None:
+    if teacher is not None or "teacher" in (on_policy or {}):
         jobs = [dataclasses.replace(j, expert="dt") for j in jobs]
     todo = [j for j in jobs if not (out / TRAJ_DIR / f"{j.name}.npz").exists()]
     if len(todo) < len(jobs):

@@ -301,11 +301,24 @@ def test_teacher_collection_records_the_dt_runtimes_flights_as_an_experts(model,
         assert rec.meta["teacher"]["model"] == str(out) and rec.meta["style"] == {}
     with pytest.raises(ValueError, match="no trajectories"):  # like an expert's, a flight that timed out does not train
         load_steps(taught, 2)
-    # Resuming with other settings is refused; a directory without a model is named; the DT is flown one way
-    # or the other, not both.
+    # Resuming with other settings is refused; a directory without a model is named.
     assert main([*args[:-2], "7,8", "--no-progress"]) == 2
     assert "other settings (teacher differ)" in capsys.readouterr().err
     assert main([*args[:-5], "--teacher", str(data), "--no-progress"]) == 2
     assert "--teacher" in capsys.readouterr().err
-    assert main([*args, "--on-policy", str(out)]) == 2
-    assert "choose one" in capsys.readouterr().err
+    # With --on-policy the teacher labels the flown DT's steps with its own branches, at that flight's RTG.
+    onp = root / "teacher_on_policy"
+    no_aids = root / "no_aids.yaml"
+    no_aids.write_text("dt: {restart_withheld: false, symmetric_retries: false, guide_clearance_m: 0.0}\n")
+    assert main([*args[:-1], "--out", str(onp), "--on-policy", str(out), "--planners-config", str(no_aids),
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    manifest = load_manifest(onp)
+    teacher = manifest["settings"]["on_policy"]["teacher"]
+    assert teacher["model"] == str(out) and teacher["runtime"]["guide_clearance_m"] > 0  # the shipped aids
+    assert manifest["settings"]["planners"]["dt"]["guide_clearance_m"] == 0.0  # the flown DT: none
+    for f in trajectory_files(onp):
+        rec = decode(f)
+        assert rec.meta["expert"] == "dt" and rec.meta["style"] == {} and rec.meta["on_policy"]["teacher"] == str(out)
+        assert rec.branch_cells.shape == (8, 4)
+        assert rec.meta["on_policy"]["labelled_steps"] == int(np.isfinite(rec.action).all(axis=1).sum())
