@@ -9,7 +9,7 @@ import os
 import time
 from pathlib import Path
 
-from core.config import CONFIG_DIR, load, to_dict
+from core.config import CONFIG_DIR, load
 from flightstack.usage import UsageError, check_out_dir, command_line
 
 
@@ -34,16 +34,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     co.add_argument("--on-policy", default=None, metavar="MODEL_DIR",
                     help="fly this DT model instead and label each of its steps with the expert's branch "
                          "(DAgger, docs/decisions.md D43)")
-    co.add_argument("--teacher", default=None, metavar="MODEL_DIR",
-                    help="this model in the DT runtime of --teacher-config flies in the experts' place and its "
-                         "flights are labelled as an expert's; with --on-policy it labels the DT's steps with its "
-                         "branches instead of an expert (docs/decisions.md D82)")
-    co.add_argument("--teacher-config", default=None, metavar="YAML",
-                    help="with --teacher: the planners YAML whose DT runtime the teacher flies "
-                         "(default: config/planners.yaml, its aids on)")
     co.add_argument("--on-policy-rtg", default=None, metavar="LO,HI",
-                    help="with --on-policy or --teacher: the DT's RTG, drawn per trajectory within [LO, HI] "
-                         "(default: the model card's knob, safe end to efficient end)")
+                    help="with --on-policy: the DT's RTG, drawn per trajectory within [LO, HI] (default: the "
+                         "model card's knob, safe end to efficient end)")
     co.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     tr = sub.add_parser("train", help="train the autoencoder and the DT, export ONNX and the model card")
@@ -100,17 +93,11 @@ def cmd_collect(args: argparse.Namespace) -> int:
     planners = load_planners_config(args.planners_config)
     # A branch flies the action's whole horizon (2 s = 4 plan periods at 2 Hz).
     on_policy = _on_policy(args, max(1, round(cfg.horizon_s * sim.episode.plan_rate_hz)))
-    teacher = _flown_dt(args, "--teacher", args.teacher)
-    if teacher is not None:
-        teacher["runtime"] = to_dict(load_planners_config(args.teacher_config).dt)
-        if on_policy is not None:  # the teacher labels the on-policy DT's steps; it flies at that flight's RTG
-            labeller = {k: teacher[k] for k in ("model", "onnx_sha256", "runtime")}
-            on_policy, teacher = {**on_policy, "teacher": labeller}, None
     t0 = time.perf_counter()
     try:
         manifest = collect(args.trajectories, suites, Path(args.out), args.seed, args.sensing, args.workers, cfg,
                            sim, planners, ray_address=args.ray,
-                           progress=not args.no_progress, on_policy=on_policy, teacher=teacher)
+                           progress=not args.no_progress, on_policy=on_policy)
     except CollectError as exc:
         raise UsageError(str(exc)) from None
     summary = {k: manifest[k] for k in ("trajectories", "steps", "bytes_per_step", "digest")}
@@ -125,20 +112,14 @@ def cmd_collect(args: argparse.Namespace) -> int:
 def _on_policy(args: argparse.Namespace, branch_steps: int) -> dict | None:
     """``--on-policy``'s settings for the collection (the model named by its ONNX hashes, so that resuming
     with another model is refused)."""
-    flown = _flown_dt(args, "--on-policy", args.on_policy)
-    return None if flown is None else {**flown, "branch_steps": branch_steps}
-
-
-def _flown_dt(args: argparse.Namespace, flag: str, model: str | None) -> dict | None:
-    """The DT a collection flies (``--on-policy``, ``--teacher``): its model, ONNX hashes and RTG range."""
-    if model is None:
+    if args.on_policy is None:
         return None
     from planner.dt.card import CardError, load_card
 
     try:
-        card = load_card(Path(model))
+        card = load_card(Path(args.on_policy))
     except (CardError, FileNotFoundError) as exc:
-        raise UsageError(f"{flag} {model}: {exc}") from None
+        raise UsageError(f"--on-policy {args.on_policy}: {exc}") from None
     if args.on_policy_rtg is None:
         lo, hi = card.rtg_knob.safe, card.rtg_knob.efficient
     else:
@@ -148,7 +129,8 @@ def _flown_dt(args: argparse.Namespace, flag: str, model: str | None) -> dict | 
             raise UsageError(f"--on-policy-rtg: expected LO,HI, got {args.on_policy_rtg!r}") from None
     if not lo <= hi:
         raise UsageError(f"--on-policy-rtg: LO must not exceed HI, got {lo},{hi}")
-    return {"model": str(Path(model)), "onnx_sha256": card["onnx_sha256"], "rtg": [lo, hi]}
+    return {"model": str(Path(args.on_policy)), "onnx_sha256": card["onnx_sha256"], "rtg": [lo, hi],
+            "branch_steps": branch_steps}
 
 
 def cmd_probe(args: argparse.Namespace) -> int:

@@ -81,10 +81,9 @@ def step_record(meta: dict[str, Any], steps: list[Observation], action: np.ndarr
 
 
 def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,
-            on_policy: dict[str, Any] | None = None, teacher: dict[str, Any] | None = None
-            ) -> tuple[str, bytes, dict]:
-    """Fly one expert trajectory (with ``teacher``, the DT runtime flies as the expert; with ``on_policy``, one
-    relabelled DT flight); returns (name, encoded record, summary)."""
+            on_policy: dict[str, Any] | None = None) -> tuple[str, bytes, dict]:
+    """Fly one expert trajectory (or with ``on_policy``, one relabelled DT flight); returns (name, encoded
+    record, summary)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if on_policy is not None:
         return fly_on_policy_job(job, sim, pcfg, cfg, on_policy)
@@ -99,28 +98,16 @@ def fly_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: Colle
         flown.append(traj)
 
     sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
-    if teacher is None:
-        style, taught = draw_style(job, cfg), {}
-        inner = make_planner(job.expert, styled(pcfg, job.expert, style))
-    else:
-        style, taught = {}, {"teacher": {"model": str(teacher["model"]), "rtg": on_policy_rtg(job, teacher["rtg"])}}
-        inner = teacher_planner(teacher, sim, pcfg, taught["teacher"]["rtg"])
-    planner = Perturbed(inner, world.distance, cfg, perturb_rng(job), active=perturbs(job, cfg))
+    style = draw_style(job, cfg)
+    planner = Perturbed(make_planner(job.expert, styled(pcfg, job.expert, style)), world.distance, cfg,
+                        perturb_rng(job), active=perturbs(job, cfg))
     log = fly(world, planner, sensing, sim.observation, sim.episode, sim.dynamics, seed=job.index, on_step=record)
     perturbed = np.array(planner.flags, bool)
-    meta = {**job_meta(job, sim, cfg, start, goal, log, style), "perturbed_steps": int(perturbed.sum()), **taught}
+    meta = {**job_meta(job, sim, cfg, start, goal, log, style), "perturbed_steps": int(perturbed.sum())}
     executed = fit_actions(steps, [Trajectory.hold(0.0, world.start), *(p for p in flown if p is not None)], cfg)
     rec = step_record(meta, steps, executed, perturbed=perturbed)
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
                                    "wall_s": log.wall_s}
-
-
-def teacher_planner(teacher: dict[str, Any], sim: SimConfig, pcfg: PlannersConfig, rtg: float) -> Any:
-    """The teacher (``collect --teacher``): its model in its own DT runtime (``teacher["runtime"]``, the aids of
-    the teacher's planners config), at ``rtg``, asking the gate the loop flies it through."""
-    runtime = dataclasses.replace(pcfg.dt, **teacher["runtime"])
-    return make_planner("dt", dataclasses.replace(pcfg, dt=runtime), teacher["model"], rtg=rtg,
-                        gate=Gate(sim.episode.gate, sim.episode.fallback))
 
 
 def on_policy_rtg(job: TrajectoryJob, rtg: tuple[float, float]) -> float:
@@ -131,41 +118,32 @@ def on_policy_rtg(job: TrajectoryJob, rtg: tuple[float, float]) -> float:
 def fly_on_policy_job(job: TrajectoryJob, sim: SimConfig, pcfg: PlannersConfig, cfg: CollectConfig,
                       on_policy: dict[str, Any]) -> tuple[str, bytes, dict]:
     """Fly the DT (``on_policy["model"]``, at a drawn RTG) and label each of its steps with a branch flown by
-    the job's expert in its drawn style (``learning/onpolicy.py``), or by ``on_policy["teacher"]`` at the same
-    RTG (one teacher, its context reset at each branch)."""
+    the job's expert in its drawn style (``learning/onpolicy.py``)."""
     from learning.onpolicy import fly_relabelled
 
     t0 = time.perf_counter()
     world, start, goal = job_world(job, sim, cfg)
     sensing = make_sensing(job.sensing, world, sim.observation, seed=job.index)
+    style = draw_style(job, cfg)
+    expert = make_planner(job.expert, styled(pcfg, job.expert, style))
     rtg = on_policy_rtg(job, tuple(on_policy["rtg"]))
-    if "teacher" in on_policy:
-        style, teacher = {}, teacher_planner(on_policy["teacher"], sim, pcfg, rtg)
-        make_expert = lambda: teacher  # noqa: E731 (each branch resets its context: branch_label)
-    else:
-        style = draw_style(job, cfg)
-        expert = make_planner(job.expert, styled(pcfg, job.expert, style))
-        make_expert = lambda: copy.deepcopy(expert)  # noqa: E731
     dt = make_planner("dt", pcfg, on_policy["model"], rtg=rtg, gate=Gate(sim.episode.gate, sim.episode.fallback))
-    run = fly_relabelled(world, dt, make_expert, sensing, sim.observation, sim.episode,
+    run = fly_relabelled(world, dt, lambda: copy.deepcopy(expert), sensing, sim.observation, sim.episode,
                          sim.dynamics, cfg, int(on_policy["branch_steps"]), seed=job.index)
     log = run.log
     labelled = int(np.isfinite(run.action).all(axis=1).sum())
     meta = {**job_meta(job, sim, cfg, start, goal, log, style),
-            "on_policy": {"model": str(on_policy["model"]), "rtg": rtg, "labelled_steps": labelled,
-                          **({"teacher": str(on_policy["teacher"]["model"])} if "teacher" in on_policy else {})}}
+            "on_policy": {"model": str(on_policy["model"]), "rtg": rtg, "labelled_steps": labelled}}
     rec = step_record(meta, run.steps, run.action, branch_cells=run.branch_cells, branch_pos=run.branch_pos)
     return job.name, encode(rec), {"outcome": log.outcome, "steps": rec.steps, "sim_s": log.sim_s,
                                    "wall_s": round(time.perf_counter() - t0, 2)}
 
 
 def _settings(suites: list[str], seed: int, sensing: str, cfg: CollectConfig, sim: SimConfig,
-              pcfg: PlannersConfig, on_policy: dict[str, Any] | None = None,
-              teacher: dict[str, Any] | None = None) -> dict[str, Any]:
-    if on_policy is not None or teacher is not None:  # the DT flies: its runtime and every setting shape the record
-        flown = {"on_policy": on_policy} if teacher is None else {"teacher": teacher}
+              pcfg: PlannersConfig, on_policy: dict[str, Any] | None = None) -> dict[str, Any]:
+    if on_policy is not None:  # the DT flies: its runtime and every episode setting shape the record
         return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": to_dict(sim),
-                "planners": to_dict(pcfg), **flown}
+                "planners": to_dict(pcfg), "on_policy": on_policy}
     # Only the experts fly here: the DT runtime section, and sim settings only the DT's runtime reads, do not
     # change what is recorded (so that adding such a setting leaves an existing collection resumable).
     return {"suites": suites, "seed": seed, "sensing": sensing, "collect": to_dict(cfg), "sim": _experts_view(sim),
@@ -232,22 +210,16 @@ def _ray(jobs: list[TrajectoryJob], address: str, args: tuple) -> Iterator[tuple
 
 def collect(n: int, suites: list[str], out: Path, seed: int, sensing: str, workers: int, cfg: CollectConfig,
             sim: SimConfig, pcfg: PlannersConfig, ray_address: str | None = None,
-            progress: bool = True, on_policy: dict[str, Any] | None = None,
-            teacher: dict[str, Any] | None = None) -> dict[str, Any]:
+            progress: bool = True, on_policy: dict[str, Any] | None = None) -> dict[str, Any]:
     """Collect ``n`` trajectories into ``out`` (resuming), then write the manifest. ``on_policy``
-    (``{"model", "onnx_sha256", "rtg": [lo, hi], "branch_steps"}``): relabelled DT flights instead; ``teacher``
-    (``{"model", "onnx_sha256", "rtg": [lo, hi]}``): the DT runtime flies every trajectory as its expert."""
-    if on_policy is not None and teacher is not None:
-        raise CollectError("a collection flies the DT either relabelled (on_policy) or as the teacher, not both")
-    settings = _settings(suites, seed, sensing, cfg, sim, pcfg, on_policy, teacher)
+    (``{"model", "onnx_sha256", "rtg": [lo, hi], "branch_steps"}``): relabelled DT flights instead."""
+    settings = _settings(suites, seed, sensing, cfg, sim, pcfg, on_policy)
     prepare(out, settings)
     jobs = plan_jobs(n, suites, seed, sensing, cfg)
-    if teacher is not None or "teacher" in (on_policy or {}):
-        jobs = [dataclasses.replace(j, expert="dt") for j in jobs]
     todo = [j for j in jobs if not (out / TRAJ_DIR / f"{j.name}.npz").exists()]
     if len(todo) < len(jobs):
         print(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} trajectories already collected", file=sys.stderr)
-    args = (sim, pcfg, cfg, on_policy, teacher)
+    args = (sim, pcfg, cfg, on_policy)
     stream = _ray(todo, ray_address, args) if ray_address else _local(todo, workers, args)
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="collect", unit="traj", disable=not progress,
                file=sys.stderr)
