@@ -169,8 +169,8 @@ def load_torch_model(model_dir: Path) -> tuple[MapEncoder, DecisionTransformer]:
     w = torch.load(Path(model_dir) / TORCH_WEIGHTS, weights_only=False)
     dt_config = dict(w["dt_config"])
     if int(dt_config.pop("action_modes", 1)) != 1 or dt_config.pop("cost_head", False):
-        raise ValueError(f"{model_dir}: a model with several hypotheses (rejected: D68, D84); this code "
-                         f"trains and flies one action per step")
+        raise ValueError(f"{model_dir}: a model with several hypotheses (rejected: docs/decisions.md D68, D84); "
+                         f"this code trains and flies one action per step")
     ae_cfg, dt_cfg = from_dict(AEConfig, w["ae"]), from_dict(DTConfig, dt_config)
     enc = MapEncoder(ae_cfg, tuple(w["obs_shape"]))
     enc.load_state_dict(w["encoder"])
