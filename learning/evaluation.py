@@ -118,7 +118,8 @@ def run_job(job: EvalJob) -> dict[str, Any]:
               "own": sum(e["own"] for e in steps), "restart": sum(e["source"] == "restart" for e in steps),
               "symmetric": sum(e["source"] == "symmetric" for e in steps),
               "guided": sum(e["guided"] for e in steps)}
-    assert tuple(counts) == STEP_KINDS
+    if tuple(counts) != STEP_KINDS:  # a kind counted here and not named there drops from every summary
+        raise RuntimeError(f"plan-step kinds {tuple(counts)} differ from STEP_KINDS {STEP_KINDS}")
     for kind, n in counts.items():
         row[f"{kind}_steps"] = n
         row[f"{kind}_frac"] = round(n / max(row["n_plans"], 1), 4)

@@ -18,7 +18,7 @@ from scipy.stats import spearmanr
 
 from core.config import to_dict
 from learning.evalreport import display_name, render_table
-from learning.evaluation import DTOptions, run_eval
+from learning.evaluation import STEP_KINDS, DTOptions, run_eval
 from learning.frontier import frontier_claim, knob_rows, plot_frontier
 from learning.planners import BASELINE_NAMES, EXPERT_NAMES, PlannersConfig
 from learning.settings import SimConfig
@@ -132,9 +132,11 @@ def _rel(path: Path) -> str:
         return str(path)
 
 
-PROVENANCE = (("own", "own plan"), ("no_plan", "no plan"), ("gated", "gate refused"), ("restart", "restart"),
-              ("symmetric", "symmetric copy"), ("guided", "guided"))
-"""The shares of plan steps by what flew, in the order the progress table gives them."""
+_STEP_LABELS = {"own": "own plan", "no_plan": "no plan", "gated": "gate refused", "restart": "restart",
+                "symmetric": "symmetric copy", "guided": "guided"}
+PROVENANCE = tuple((k, _STEP_LABELS[k]) for k in ("own", *(k for k in STEP_KINDS if k != "own")))
+"""The shares of plan steps by what flew (every one of ``STEP_KINDS``, the own plan first), labelled as the
+progress table gives them; a kind without a label fails at import rather than drop from the table."""
 
 
 def _progress_md(results: dict[str, Any], order: list[str]) -> list[str]:
