@@ -35,8 +35,6 @@
 #   n_head: 4
 #   context_len: 10
 #   dropout: 0.1
-#   action_modes: 1           # > 1 (odd): that many hypotheses, each trained on the labels heading into its sector
-#                             #   of directions about the way to the local target; the model's logits rank them (D84)
 # dt_train:
 #   steps: 20000
 #   batch: 64
@@ -47,5 +45,3 @@
 #   val_every: 500
 #   clearance_weight: 0.0     # > 0: predicted plans nearer an obstacle of the step's map than the margin cost (D72)
 #   clearance_margin_m: 0.5    # the radius + the p99 clearance PX4's tracking costs (D72: 0.35 let plans creep)
-#   sector_deg: 45.0          # with action_modes > 1: each hypothesis's sector width (learning/sectors.py)
-#   mode_weight: 0.01         # with action_modes > 1: the weight of the logits' cross-entropy

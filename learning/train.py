@@ -23,10 +23,9 @@ from tqdm import tqdm
 
 from learning.clearance_loss import Clearance, distance_fields
 from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
-from learning.dt_objective import chosen_action, dt_loss, hypotheses, init_dt_from
+from learning.dt_objective import dt_loss, init_dt_from
 from learning.latents import encode_cached
 from learning.onpolicy_data import OnPolicyTrainConfig
-from learning.sectors import Sectors
 from learning.train_data import (
     StepData,
     fit_normalization,
@@ -69,11 +68,6 @@ class DTTrainConfig:
     clearance_margin_m: float = field(default=0.5, metadata={"min": 0.01})
     """The vehicle's radius plus the p99 clearance PX4's tracking costs (0.243 m, D59); 0.35 (the gate's floor and
     half a cell) let the model's plans creep along obstacles (D72)."""
-    sector_deg: float = field(default=45.0, metadata={"min": 1.0, "max": 180.0})
-    """With ``dt.action_modes`` M > 1: the width of each hypothesis's sector of directions (learning/sectors.py)."""
-    mode_weight: float = field(default=0.01, metadata={"min": 0.0})
-    """With several hypotheses: the weight of the logits' cross-entropy toward each label's sector. The action MSE
-    is ~5e-3 and its gradients ~1e-2 per coefficient, the cross-entropy's ~1 per logit (D32)."""
 
 
 @dataclass(frozen=True)
@@ -207,7 +201,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
     if init is not None:
-        init_dt_from(model, init, cfg.seed)
+        init_dt_from(model, init)
     tc = cfg.dt_train
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / max(tc.warmup_steps, 1)))
@@ -218,7 +212,6 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         step, history = state["step"], state["history"]
     k = cfg.dt.context_len
     clear = None if fields is None else Clearance(norm, res_m, tc.clearance_margin_m, data, fields, mats)
-    sectors = Sectors(norm, data, mats, cfg.dt.action_modes, tc.sector_deg) if cfg.dt.action_modes > 1 else None
     bar = tqdm(total=tc.steps, initial=step, desc="phase 2: decision transformer", disable=not progress,
                file=sys.stderr)
     model.train()
@@ -228,11 +221,9 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         variant = rng.integers(0, len(mats), tc.batch)
         rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, variant, mats)
         out = model(rtg, lat, tgt, shown, mask)
-        loss = dt_loss(out, act, w, None if sectors is None else sectors.of(act, ends, variant), tc.mode_weight)
-        if clear is not None:  # every hypothesis keeps clear, each as much
-            hyp = hypotheses(out)
-            loss = loss + tc.clearance_weight * sum(clear.loss(hyp[:, :, m], ends, variant, mask)
-                                                    for m in range(hyp.shape[2])) / hyp.shape[2]
+        loss = dt_loss(out, act, w)
+        if clear is not None:
+            loss = loss + tc.clearance_weight * clear.loss(out, ends, variant, mask)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -241,7 +232,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
             history.append({"step": step, "train": loss.item(), "lr": sched.get_last_lr()[0],
-                            **_dt_val(model, data, latents, norm, va, k, clear, sectors)})
+                            **_dt_val(model, data, latents, norm, va, k, clear)})
             bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
             model.train()
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
@@ -255,7 +246,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
 
 @torch.no_grad()
 def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, norm: Normalization,
-            va: np.ndarray, k: int, clear: Clearance | None = None, sectors: Sectors | None = None) -> dict:
+            va: np.ndarray, k: int, clear: Clearance | None = None) -> dict:
     if len(va) == 0:
         return {}
     model.eval()
@@ -264,13 +255,8 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
         return {}
     ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
     rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k)
-    raw = model(rtg, lat, tgt, shown, mask)
-    pred = chosen_action(raw)  # what the runtime tries first
+    pred = model(rtg, lat, tgt, shown, mask)
     out = {"val": float(dt_loss(pred, act, w)), "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
-    if sectors is not None:  # the label's own sector's hypothesis, and how often the logits name that sector
-        sector = sectors.of(act, ends, np.zeros(len(ends), int))
-        out["val_sector"] = float(dt_loss(raw, act, w, sector))
-        out["val_sector_hit"] = float(((raw[1].argmax(-1) == sector).float() * w).sum() / w.sum().clamp(min=1.0))
     if clear is not None:
         out.update(clear.report(pred, act, ends, mask))
     return out

@@ -76,11 +76,9 @@ def expected_inputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
 
 
 def expected_outputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
-    """The output names and shapes each graph must declare. A card without ``action_modes`` has one action per
-    step; one with M > 1 hypotheses declares them and their logits."""
-    k, m, a = card["context_len"], int(card.get("action_modes", 1)), card["action_dim"]
-    dt = {"action_pred": [1, k, a]} if m == 1 else {"action_pred": [1, k, m, a], "mode_logits": [1, k, m]}
-    return {"encoder": {"latent": [1, card["latent_dim"]]}, "dt": dt}
+    """The output names and shapes each graph must declare."""
+    return {"encoder": {"latent": [1, card["latent_dim"]]}, "dt": {"action_pred": [1, card["context_len"],
+                                                                                card["action_dim"]]}}
 
 
 def load_card(model_dir: Path | str, check_graphs: bool = True) -> ModelCard:
@@ -98,6 +96,9 @@ def load_card(model_dir: Path | str, check_graphs: bool = True) -> ModelCard:
         raise CardError(f"{path}: missing {', '.join(missing)}")
     if data["format"] != CARD_FORMAT:
         raise CardError(f"{path}: format {data['format']!r}, this runtime reads {CARD_FORMAT!r}")
+    if int(data.get("action_modes", 1)) != 1:  # cards of older models say 1
+        raise CardError(f"{path}: a model with {data['action_modes']} hypotheses (rejected: docs/decisions.md D68, "
+                        f"D84, D85); this runtime flies one action per step")
     card = ModelCard(root, data)
     for which in ("encoder", "dt"):
         f = card.path(which)
