@@ -37,8 +37,8 @@
 #   dropout: 0.1
 #   action_modes: 1           # > 1 (odd): that many hypotheses, each trained on the labels heading into its sector
 #                             #   of directions about the way to the local target; the model's logits rank them (D84)
-#   cost_head: false          # with action_modes > 1: a learned cost per hypothesis, the likely ones flown
-#                             #   cheapest first (D86)
+#   cost_head: false          # with action_modes > 1: a learned cost per hypothesis; the hypotheses fly in the
+#                             #   order of probability × (1 − cost) (D86)
 # dt_train:
 #   steps: 20000
 #   batch: 64

@@ -36,7 +36,7 @@ from learning.train_data import (
     split_by_world,
     window_inputs,
 )
-from planner.dt.card import MODE_MIN_PROB, ModelCard
+from planner.dt.card import ModelCard
 from planner.dt.normalization import Normalization, symmetries, transform_maps
 
 
@@ -295,12 +295,9 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
 
 
 def _flown_first(out: tuple[torch.Tensor, ...]) -> torch.Tensor:
-    """(B, K) the hypothesis the runtime tries first: of those the logits give ``MODE_MIN_PROB`` or more (the
-    likeliest always), the one of least learned cost."""
-    logits, cost = out[1], out[2]
-    p = torch.softmax(logits, -1)
-    eligible = (p >= MODE_MIN_PROB) | (torch.arange(p.shape[-1]) == logits.argmax(-1, keepdim=True))
-    return torch.where(eligible, cost, torch.inf).argmin(-1)
+    """(B, K) the hypothesis the runtime tries first (``planner.dt.card.hypothesis_order``): the greatest
+    probability × (1 − learned cost)."""
+    return (torch.softmax(out[1], -1) * (1.0 - out[2])).argmax(-1)
 
 
 def plot_losses(history: list[dict], title: str, path: Path) -> None:

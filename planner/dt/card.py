@@ -77,11 +77,6 @@ def expected_inputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
                    "action": [1, k, card["action_dim"]], "mask": [1, k]}}
 
 
-MODE_MIN_PROB = 0.05
-"""Of a model with a cost per hypothesis, the hypotheses its logits give less probability than this are not flown
-(the likeliest always is): a cheap hypothesis the model itself does not believe in is no plan (D68, D86)."""
-
-
 def expected_outputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
     """The output names and shapes each graph must declare. A card without ``action_modes`` has one action per
     step; one with M > 1 hypotheses declares them and their logits, and with ``cost_head`` their costs."""
@@ -94,14 +89,12 @@ def expected_outputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
 
 def hypothesis_order(logits: np.ndarray, cost: np.ndarray | None = None) -> np.ndarray:
     """The order (indices) in which the runtime tries a model's hypotheses from its outputs for one step: by its
-    logits (M,), or, with its learned costs (M,), those of ``MODE_MIN_PROB`` or more probability cheapest first."""
-    order = np.argsort(-logits, kind="stable")
+    logits (M,), or, with its learned costs (M,) in [0, 1], by p × (1 − cost), p the logits' probability: how likely
+    the experts were to go that way and that it is clear (D86)."""
     if cost is None:
-        return order
+        return np.argsort(-logits, kind="stable")
     p = np.exp(logits - logits.max())
-    p /= p.sum()
-    order = order[(p[order] >= MODE_MIN_PROB) | (np.arange(len(order)) == 0)]
-    return order[np.argsort(cost[order], kind="stable")]
+    return np.argsort(-(p / p.sum()) * (1.0 - cost), kind="stable")
 
 
 def load_card(model_dir: Path | str, check_graphs: bool = True) -> ModelCard:

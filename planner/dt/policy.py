@@ -9,7 +9,7 @@ so the fallback takes over.
 The runtime is handed the safety gate's check (``check``) and asks it of every plan it considers: the DT's own plan
 flies if it passes; where it is withheld the runtime tries its retries (``DTRuntimeConfig``). Every
 result says which of them gave the plan (``PlanResult``). A model with several hypotheses offers one plan per
-hypothesis, in the order of its own logits (with a learned cost per hypothesis, the likely ones cheapest first):
+hypothesis, in the order of its own logits (with a learned cost per hypothesis, of probability × (1 − cost)):
 the first that passes the check flies, and is the model's own plan (docs/decisions.md D84, D86).
 """
 

@@ -144,11 +144,11 @@ class _Costed(_Hypotheses):
 
 
 @pytest.mark.parametrize("logits, costs, flown, rank", [
-    ((3.0, 2.0, 0.0), (0.9, 0.1, 0.0), "east", 0),   # the cheaper of the likely two first; west is unlikely (4 %)
-    ((0.0, 0.0, 0.0), (0.1, 0.9, 0.5), "west", 1),   # ahead is cheapest but walled; west is next cheapest
-    ((3.0, 2.0, 0.0), (0.1, 0.9, 0.0), "east", 1),   # ahead withheld, the likely east next; west never offered
+    ((3.0, 2.0, 0.0), (0.9, 0.1, 0.0), "east", 0),   # p (0.71, 0.26, 0.04) × (1 − c): east 0.24 first
+    ((0.0, 0.0, 0.0), (0.1, 0.9, 0.5), "west", 1),   # ahead is likeliest and clearest but walled; then west
+    ((3.0, 2.0, 0.0), (0.1, 0.9, 0.0), "west", 1),   # ahead withheld; west 0.04 before east 0.03
 ])
-def test_the_likely_hypotheses_fly_cheapest_first(several, logits, costs, flown, rank):
+def test_likely_and_clear_hypotheses_fly_first(several, logits, costs, flown, rank):
     from planner.dt.policy import DTPlanner
     from planner.dt.runtime import DTRuntimeConfig
     from safety.gate import Gate
@@ -160,19 +160,3 @@ def test_the_likely_hypotheses_fly_cheapest_first(several, logits, costs, flown,
     result = p.plan(obs)
     assert result.own and result.source == "plan" and result.hypothesis == rank
     np.testing.assert_allclose(_end(result.trajectory, obs)[:2], [0.0, 1.0 if flown == "east" else -1.0], atol=1e-6)
-
-
-def test_a_hypothesis_the_model_gives_no_probability_is_not_flown(several):
-    from planner.dt.policy import DTPlanner
-    from planner.dt.runtime import DTRuntimeConfig
-    from safety.gate import Gate
-
-    off = DTRuntimeConfig(restart_withheld=False, symmetric_retries=False, guide_clearance_m=0.0)
-
-    def only_west(traj, o):  # ahead and east withheld too
-        return "unsafe" if _end(traj, o)[1] > -0.5 else Gate().check(traj, o)
-
-    p = DTPlanner(several, cfg=off, check=only_west)
-    p._dt = _Costed(p.norm, (3.0, 2.0, -9.0), (0.5, 0.5, 0.0))
-    result = p.plan(_walled())
-    assert result.trajectory is None and result.reason == "unsafe"
