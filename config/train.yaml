@@ -35,10 +35,6 @@
 #   n_head: 4
 #   context_len: 10
 #   dropout: 0.1
-#   action_modes: 1           # > 1 (odd): that many hypotheses, each trained on the labels heading into its sector
-#                             #   of directions about the way to the local target; the model's logits rank them (D84)
-#   cost_head: false          # with action_modes > 1: a learned cost per hypothesis; the hypotheses fly in the
-#                             #   order of probability × (1 − cost) (D86)
 # dt_train:
 #   steps: 20000
 #   batch: 64
@@ -49,7 +45,3 @@
 #   val_every: 500
 #   clearance_weight: 0.0     # > 0: predicted plans nearer an obstacle of the step's map than the margin cost (D72)
 #   clearance_margin_m: 0.5    # the radius + the p99 clearance PX4's tracking costs (D72: 0.35 let plans creep)
-#   sector_deg: 45.0          # with action_modes > 1: each hypothesis's sector width (learning/sectors.py)
-#   mode_weight: 0.01         # with action_modes > 1: the weight of the logits' cross-entropy
-#   cost_weight: 0.5          # with cost_head: the weight of the cost head's squared error
-#   cost_clearance_m: 0.9     # with cost_head: a hypothesis this far from everything on its step's map costs 0

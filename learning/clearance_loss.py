@@ -101,14 +101,6 @@ class Clearance:
         return (cost.mean(-1) * mask).sum() / mask.sum().clamp(min=1.0)
 
     @torch.no_grad()
-    def costs(self, hyp: torch.Tensor, ends: np.ndarray, variant: np.ndarray, clearance_m: float) -> torch.Tensor:
-        """(B, K, M) what each hypothesis of ``hyp`` (B, K, M, 9) costs on its step's map: 1 − its smallest
-        distance over the horizon's points / ``clearance_m``, clipped to [0, 1] (the cost head's target, D86)."""
-        near = torch.stack([self.distances(hyp[:, :, m], ends, variant).min(-1).values
-                            for m in range(hyp.shape[2])], dim=-1)
-        return (1.0 - near / clearance_m).clamp(0.0, 1.0)
-
-    @torch.no_grad()
     def report(self, pred: torch.Tensor, act: torch.Tensor, ends: np.ndarray, mask: torch.Tensor,
                floor_m: float = 0.3) -> dict[str, float]:
         """Validation: the loss, and the share of real steps whose plan has a point nearer than ``floor_m`` in the

@@ -31,13 +31,6 @@ class DTConfig:
     n_head: int = field(default=4, metadata={"min": 1})
     context_len: int = field(default=10, metadata={"min": 1})
     dropout: float = field(default=0.1, metadata={"min": 0.0, "max": 0.9})
-    action_modes: int = field(default=1, metadata={"min": 1, "max": 15})
-    """1: one tanh action per state token (the seed's head). M > 1 (odd): M hypotheses and M logits, hypothesis m
-    trained on the labels that head into its sector of directions about the way to the local target, the logits
-    on which sector that was (``learning/sectors.py``, docs/decisions.md D84)."""
-    cost_head: bool = False
-    """With M > 1: a learned cost in (0, 1) per hypothesis, trained toward what the hypothesis costs on its step's
-    map (``dt_train.cost_weight``, docs/decisions.md D86)."""
     target_dim: int = 12
     action_dim: int = 9
 
@@ -156,9 +149,7 @@ class Block(nn.Module):
 
 
 class DecisionTransformer(nn.Module):
-    """(rtg (B,K,1), latent (B,K,L), target (B,K,12), action (B,K,9), mask (B,K)) → action (B,K,9) in (−1, 1);
-    with ``action_modes`` M > 1, (hypotheses (B,K,M,9) in (−1, 1), their logits (B,K,M)), and with ``cost_head``
-    their costs (B,K,M) in (0, 1) after those.
+    """(rtg (B,K,1), latent (B,K,L), target (B,K,12), action (B,K,9), mask (B,K)) → action (B,K,9) in (−1, 1).
 
     Tokens are interleaved R_1, s_1, a_1, …, R_K, s_K, a_K; the action of step k is read from the output at s_k,
     which attends to everything before it but not to a_k. ``mask`` is 1 for real steps, 0 for left padding."""
@@ -176,19 +167,12 @@ class DecisionTransformer(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.n_layer))
         self.ln_f = nn.LayerNorm(d)
-        if cfg.action_modes > 1 and cfg.action_modes % 2 == 0:
-            raise ValueError(f"dt.action_modes must be odd (a middle sector straight at the target), got "
-                             f"{cfg.action_modes}")
-        self.head = nn.Linear(d, cfg.action_modes * cfg.action_dim)
-        self.mode_head = nn.Linear(d, cfg.action_modes) if cfg.action_modes > 1 else None
-        if cfg.cost_head and cfg.action_modes == 1:
-            raise ValueError("dt.cost_head needs several hypotheses to score (dt.action_modes > 1)")
-        self.cost_head = nn.Linear(d, cfg.action_modes) if cfg.cost_head else None
+        self.head = nn.Linear(d, cfg.action_dim)
         n = 3 * cfg.context_len
         self.register_buffer("causal", torch.tril(torch.ones(n, n, dtype=torch.bool)), persistent=False)
 
     def forward(self, rtg: torch.Tensor, latent: torch.Tensor, target: torch.Tensor, action: torch.Tensor,
-                mask: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, ...]:
+                mask: torch.Tensor) -> torch.Tensor:
         b, k, _ = rtg.shape
         pos = self.embed_t(torch.arange(k, device=rtg.device))[None]  # (1, K, C): window index, not episode step
         state = torch.cat([self.embed_latent(latent), self.embed_target(target)], dim=-1)
@@ -202,7 +186,4 @@ class DecisionTransformer(nn.Module):
         for blk in self.blocks:
             x = blk(x, bias)
         x = self.ln_f(x).reshape(b, k, 3, -1)[:, :, 1]  # the state tokens
-        if self.mode_head is None:
-            return torch.tanh(self.head(x))
-        modes = torch.tanh(self.head(x).reshape(b, k, self.cfg.action_modes, -1)), self.mode_head(x)
-        return modes if self.cost_head is None else (*modes, torch.sigmoid(self.cost_head(x)))
+        return torch.tanh(self.head(x))

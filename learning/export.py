@@ -85,11 +85,9 @@ def parity(enc: MapEncoder, model: DecisionTransformer, enc_path: Path, dt_path:
         for o_map, dt_in in samples:
             ref = enc(torch.from_numpy(o_map)).numpy()
             err_enc = max(err_enc, float(np.abs(s_enc.run(None, {"o_map": o_map})[0] - ref).max()))
-            ref = model(*(torch.from_numpy(a) for a in dt_in))
-            ref = (ref,) if isinstance(ref, torch.Tensor) else ref  # (actions,) or (hypotheses, logits[, costs])
-            got = s_dt.run(None, dict(zip(DT_INPUTS, dt_in)))
-            for r, g in zip(ref, got, strict=True):
-                err_dt = max(err_dt, float(np.abs(g - r.numpy()).max()))
+            ref = model(*(torch.from_numpy(a) for a in dt_in)).numpy()
+            got = s_dt.run(None, dict(zip(DT_INPUTS, dt_in)))[0]
+            err_dt = max(err_dt, float(np.abs(got - ref).max()))
     return {"encoder_max_abs_err": err_enc, "dt_max_abs_err": err_dt}
 
 
@@ -119,9 +117,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
     example_map = data.maps(np.array([tr[0]]))
     _export(enc, (torch.from_numpy(example_map),), enc_path, ["o_map"], ["latent"])
     example = tuple(torch.from_numpy(a) for a in dt_example(data, latents, norm, int(tr[0]), k))
-    modes = cfg.dt.action_modes
-    _export(model, example, dt_path, list(DT_INPUTS), ["action_pred"] + (["mode_logits"] if modes > 1 else [])
-            + (["hypothesis_cost"] if cfg.dt.cost_head else []))
+    _export(model, example, dt_path, list(DT_INPUTS), ["action_pred"])
     rng = np.random.default_rng(cfg.seed)
     picks = rng.choice(data.n_steps, size=min(16, data.n_steps), replace=False)
     samples = [(data.maps(np.array([i])), dt_example(data, latents, norm, int(i), k)) for i in picks]
@@ -143,7 +139,7 @@ def export_model(enc: MapEncoder, model: DecisionTransformer, norm: Normalizatio
         "onnx_sha256": {"encoder": sha256_of(enc_path), "dt": sha256_of(dt_path)},
         "obs_shape": list(data.obs_shape), "map_res_m": float(training.get("map_res_m", 0.1)),
         "latent_dim": cfg.ae.latent_dim, "context_len": k, "target_dim": cfg.dt.target_dim,
-        "action_dim": cfg.dt.action_dim, "action_modes": modes, "cost_head": bool(cfg.dt.cost_head),
+        "action_dim": cfg.dt.action_dim,
         "action_norm": {"horizon_s": norm.horizon_s, "length_m": norm.action_length_m,
                         "scale": norm.action_scale.tolist(), "layout": "a3,a4,a5 for x, then y, then z"},
         "target_norm": {"mean": norm.target_mean.tolist(), "std": norm.target_std.tolist()},
@@ -172,6 +168,9 @@ def load_torch_model(model_dir: Path) -> tuple[MapEncoder, DecisionTransformer]:
 
     w = torch.load(Path(model_dir) / TORCH_WEIGHTS, weights_only=False)
     dt_config = dict(w["dt_config"])
+    if int(dt_config.pop("action_modes", 1)) != 1 or dt_config.pop("cost_head", False):
+        raise ValueError(f"{model_dir}: a model with several hypotheses (rejected: docs/decisions.md D68, D84–D86); "
+                         f"this code trains and flies one action per step")
     ae_cfg, dt_cfg = from_dict(AEConfig, w["ae"]), from_dict(DTConfig, dt_config)
     enc = MapEncoder(ae_cfg, tuple(w["obs_shape"]))
     enc.load_state_dict(w["encoder"])

@@ -23,10 +23,9 @@ from tqdm import tqdm
 
 from learning.clearance_loss import Clearance, distance_fields
 from learning.dt_model import AEConfig, DecisionTransformer, DTConfig, MapDecoder, MapEncoder
-from learning.dt_objective import chosen_action, cost_loss, dt_loss, hypotheses, init_dt_from
+from learning.dt_objective import dt_loss, init_dt_from
 from learning.latents import encode_cached
 from learning.onpolicy_data import OnPolicyTrainConfig
-from learning.sectors import Sectors
 from learning.train_data import (
     StepData,
     fit_normalization,
@@ -69,16 +68,6 @@ class DTTrainConfig:
     clearance_margin_m: float = field(default=0.5, metadata={"min": 0.01})
     """The vehicle's radius plus the p99 clearance PX4's tracking costs (0.243 m, D59); 0.35 (the gate's floor and
     half a cell) let the model's plans creep along obstacles (D72)."""
-    sector_deg: float = field(default=45.0, metadata={"min": 1.0, "max": 180.0})
-    """With ``dt.action_modes`` M > 1: the width of each hypothesis's sector of directions (learning/sectors.py)."""
-    mode_weight: float = field(default=0.01, metadata={"min": 0.0})
-    """With several hypotheses: the weight of the logits' cross-entropy toward each label's sector. The action MSE
-    is ~5e-3 and its gradients ~1e-2 per coefficient, the cross-entropy's ~1 per logit (D32)."""
-    cost_weight: float = field(default=0.5, metadata={"min": 0.0})
-    """With ``dt.cost_head``: the weight of the cost head's squared error (costs are in [0, 1]; D68, D86)."""
-    cost_clearance_m: float = field(default=0.9, metadata={"min": 0.05})
-    """With ``dt.cost_head``: a hypothesis that keeps this far from everything on its step's map costs nothing:
-    the vehicle's radius plus the largest tracking error PX4's SIH showed (0.66 m, D68), to 5 cm."""
 
 
 @dataclass(frozen=True)
@@ -208,12 +197,11 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
              res_m: float = 0.1) -> tuple[DecisionTransformer, list[dict]]:
     """Phase 2: action MSE over the real (unpadded) steps of each window that carry an expert label; from
     ``init``'s weights if given (:func:`init_dt_from`). With ``fields`` (the steps' distance fields) the clearance
-    loss is added over every real step (``dt_train.clearance_weight``), or the cost head trained toward what each
-    hypothesis costs on them (``dt.cost_head``)."""
+    loss is added over every real step (``dt_train.clearance_weight``)."""
     torch.manual_seed(cfg.seed)
     model = DecisionTransformer(cfg.dt, cfg.ae.latent_dim)
     if init is not None:
-        init_dt_from(model, init, cfg.seed)
+        init_dt_from(model, init)
     tc = cfg.dt_train
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / max(tc.warmup_steps, 1)))
@@ -224,7 +212,6 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         step, history = state["step"], state["history"]
     k = cfg.dt.context_len
     clear = None if fields is None else Clearance(norm, res_m, tc.clearance_margin_m, data, fields, mats)
-    sectors = Sectors(norm, data, mats, cfg.dt.action_modes, tc.sector_deg) if cfg.dt.action_modes > 1 else None
     bar = tqdm(total=tc.steps, initial=step, desc="phase 2: decision transformer", disable=not progress,
                file=sys.stderr)
     model.train()
@@ -234,14 +221,9 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         variant = rng.integers(0, len(mats), tc.batch)
         rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k, variant, mats)
         out = model(rtg, lat, tgt, shown, mask)
-        loss = dt_loss(out, act, w, None if sectors is None else sectors.of(act, ends, variant), tc.mode_weight)
-        if clear is not None and tc.clearance_weight > 0:  # every hypothesis keeps clear, each as much
-            hyp = hypotheses(out)
-            loss = loss + tc.clearance_weight * sum(clear.loss(hyp[:, :, m], ends, variant, mask)
-                                                    for m in range(hyp.shape[2])) / hyp.shape[2]
-        if cfg.dt.cost_head:  # the cost of the hypotheses as they stand: a target, no gradient to them
-            cost = clear.costs(hypotheses(out).detach(), ends, variant, tc.cost_clearance_m)
-            loss = loss + tc.cost_weight * cost_loss(out, cost, mask)
+        loss = dt_loss(out, act, w)
+        if clear is not None:
+            loss = loss + tc.clearance_weight * clear.loss(out, ends, variant, mask)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -250,7 +232,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
         step += 1
         if step % tc.val_every == 0 or step == tc.steps:
             history.append({"step": step, "train": loss.item(), "lr": sched.get_last_lr()[0],
-                            **_dt_val(model, data, latents, norm, va, k, clear, sectors, tc.cost_clearance_m)})
+                            **_dt_val(model, data, latents, norm, va, k, clear)})
             bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{history[-1].get('val', float('nan')):.4f}")
             model.train()
         if step % cfg.checkpoint_every == 0 or step == tc.steps:
@@ -264,8 +246,7 @@ def train_dt(data: StepData, latents: np.ndarray, norm: Normalization, tr: np.nd
 
 @torch.no_grad()
 def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, norm: Normalization,
-            va: np.ndarray, k: int, clear: Clearance | None = None, sectors: Sectors | None = None,
-            cost_clearance_m: float = 0.9) -> dict:
+            va: np.ndarray, k: int, clear: Clearance | None = None) -> dict:
     if len(va) == 0:
         return {}
     model.eval()
@@ -274,30 +255,11 @@ def _dt_val(model: DecisionTransformer, data: StepData, latents: np.ndarray, nor
         return {}
     ends = va[np.linspace(0, len(va) - 1, min(512, len(va))).astype(int)]
     rtg, lat, tgt, shown, mask, act, w = _dt_batch(data, latents, norm, ends, k)
-    raw = model(rtg, lat, tgt, shown, mask)
-    pred = chosen_action(raw)  # what the runtime tries first
+    pred = model(rtg, lat, tgt, shown, mask)
     out = {"val": float(dt_loss(pred, act, w)), "val_last": float(((pred[:, -1] - act[:, -1]) ** 2).mean())}
-    if sectors is not None:  # the label's own sector's hypothesis, and how often the logits name that sector
-        sector = sectors.of(act, ends, np.zeros(len(ends), int))
-        out["val_sector"] = float(dt_loss(raw, act, w, sector))
-        out["val_sector_hit"] = float(((raw[1].argmax(-1) == sector).float() * w).sum() / w.sum().clamp(min=1.0))
     if clear is not None:
         out.update(clear.report(pred, act, ends, mask))
-    if model.cfg.cost_head:  # the true cost of the hypothesis the runtime tries first, of the likeliest, the cheapest
-        cost = clear.costs(raw[0], ends, np.zeros(len(ends), int), cost_clearance_m)
-        first = _flown_first(raw)
-        likeliest = raw[1].argmax(-1)
-        out["val_cost"] = float(cost_loss(raw, cost, mask))
-        for name, pick in (("cost_flown_first", first), ("cost_likeliest", likeliest),
-                           ("cost_cheapest", cost.argmin(-1))):
-            out[name] = float((cost.gather(2, pick[..., None])[..., 0] * mask).sum() / mask.sum().clamp(min=1.0))
     return out
-
-
-def _flown_first(out: tuple[torch.Tensor, ...]) -> torch.Tensor:
-    """(B, K) the hypothesis the runtime tries first (``planner.dt.card.hypothesis_order``): the greatest
-    probability × (1 − learned cost)."""
-    return (torch.softmax(out[1], -1) * (1.0 - out[2])).argmax(-1)
 
 
 def plot_losses(history: list[dict], title: str, path: Path) -> None:
@@ -385,8 +347,7 @@ def train(data_dir: Path | list[Path], out: Path, cfg: TrainConfig, progress: bo
         norm = fit_normalization(data, tr, cfg.rtg_scale, cfg.action_length_m, mats)
     elif not same_reward:  # another reward: its RTG is in other units
         norm = dataclasses.replace(norm, rtg_norm=fit_rtg_norm(data, tr[data.labelled(tr)], cfg.rtg_scale))
-    fields = (distance_fields(data, res_m, progress=progress)
-              if cfg.dt_train.clearance_weight > 0 or cfg.dt.cost_head else None)
+    fields = distance_fields(data, res_m, progress=progress) if cfg.dt_train.clearance_weight > 0 else None
     model, dt_hist = train_dt(data, latents, norm, tr, va, cfg, ckpt / "dt.pt", progress, mats, init, fields, res_m)
     t2 = time.perf_counter()
     if ae_hist:

@@ -35,8 +35,6 @@ class PlanResult:
     it to observe what kept it from flying)."""
     timings_ms: Mapping[str, float] = field(default_factory=dict)
     """Where the step's time went, by part (e.g. ``encoder``, ``dt``)."""
-    hypothesis: int = 0
-    """Of a planner with several hypotheses, the rank (0: its first choice) of the one that gave the plan."""
 
     @property
     def own(self) -> bool:

@@ -153,8 +153,7 @@ class Flight:
         new, withheld, reason = d.new, d.withheld, d.reason
         log.event(state.stamp_s, "plan", source=result.source if new is not None else None, own=result.own and
                   new is not None, guided=result.guided,
-                  reasons=[*result.reasons, *([reason] if d.gated else [])],
-                  **({"hypothesis": result.hypothesis} if result.hypothesis and new is not None else {}))
+                  reasons=[*result.reasons, *([reason] if d.gated else [])])
         if new is None:
             log.event(state.stamp_s, "no_plan", fallback=d.fallback, reason=reason, gate=d.gated)
         self.traj = d.flown

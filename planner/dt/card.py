@@ -12,8 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 CARD_FILE = "card.json"
 CARD_FORMAT = "flightstack-dt-card/1"
 REQUIRED = ("format", "files", "onnx_sha256", "obs_shape", "map_res_m", "latent_dim", "context_len", "target_dim",
@@ -78,23 +76,9 @@ def expected_inputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
 
 
 def expected_outputs(card: dict[str, Any]) -> dict[str, dict[str, list[int]]]:
-    """The output names and shapes each graph must declare. A card without ``action_modes`` has one action per
-    step; one with M > 1 hypotheses declares them and their logits, and with ``cost_head`` their costs."""
-    k, m, a = card["context_len"], int(card.get("action_modes", 1)), card["action_dim"]
-    dt = {"action_pred": [1, k, a]} if m == 1 else {"action_pred": [1, k, m, a], "mode_logits": [1, k, m]}
-    if m > 1 and card.get("cost_head", False):
-        dt["hypothesis_cost"] = [1, k, m]
-    return {"encoder": {"latent": [1, card["latent_dim"]]}, "dt": dt}
-
-
-def hypothesis_order(logits: np.ndarray, cost: np.ndarray | None = None) -> np.ndarray:
-    """The order (indices) in which the runtime tries a model's hypotheses from its outputs for one step: by its
-    logits (M,), or, with its learned costs (M,) in [0, 1], by p × (1 − cost), p the logits' probability: how likely
-    the experts were to go that way and that it is clear (D86)."""
-    if cost is None:
-        return np.argsort(-logits, kind="stable")
-    p = np.exp(logits - logits.max())
-    return np.argsort(-(p / p.sum()) * (1.0 - cost), kind="stable")
+    """The output names and shapes each graph must declare."""
+    return {"encoder": {"latent": [1, card["latent_dim"]]}, "dt": {"action_pred": [1, card["context_len"],
+                                                                                card["action_dim"]]}}
 
 
 def load_card(model_dir: Path | str, check_graphs: bool = True) -> ModelCard:
@@ -112,6 +96,9 @@ def load_card(model_dir: Path | str, check_graphs: bool = True) -> ModelCard:
         raise CardError(f"{path}: missing {', '.join(missing)}")
     if data["format"] != CARD_FORMAT:
         raise CardError(f"{path}: format {data['format']!r}, this runtime reads {CARD_FORMAT!r}")
+    if int(data.get("action_modes", 1)) != 1:  # cards of older models say 1
+        raise CardError(f"{path}: a model with {data['action_modes']} hypotheses (rejected: docs/decisions.md D68, "
+                        f"D84–D86); this runtime flies one action per step")
     card = ModelCard(root, data)
     for which in ("encoder", "dt"):
         f = card.path(which)

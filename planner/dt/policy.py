@@ -8,9 +8,7 @@ so the fallback takes over.
 
 The runtime is handed the safety gate's check (``check``) and asks it of every plan it considers: the DT's own plan
 flies if it passes; where it is withheld the runtime tries its retries (``DTRuntimeConfig``). Every
-result says which of them gave the plan (``PlanResult``). A model with several hypotheses offers one plan per
-hypothesis, in the order of its own logits (with a learned cost per hypothesis, of probability × (1 − cost)):
-the first that passes the check flies, and is the model's own plan (docs/decisions.md D84, D86).
+result says which of them gave the plan (``PlanResult``).
 """
 
 from __future__ import annotations
@@ -26,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from planner import quintic
-from planner.dt.card import CardError, ModelCard, hypothesis_order, load_card
+from planner.dt.card import CardError, ModelCard, load_card
 from planner.dt.guide import guided_target
 from planner.dt.normalization import Normalization, symmetries, transform_actions, transform_maps, transform_xy
 from planner.dt.runtime import DTRuntimeConfig
@@ -123,8 +121,6 @@ class DTPlanner:
         the symmetry it is asked under (:meth:`_context`) when the DT is asked."""
         self._latents: dict[tuple[int, bytes], np.ndarray] = {}
         self._last_map: bytes | None = None
-        self._rank = 0
-        """Which of the model's hypotheses, by its rank, gave the last step's plan."""
 
     def encode(self, o_map: np.ndarray) -> np.ndarray:
         """Latent of a map; a map seen before (hovering, a stale camera) reuses its latent."""
@@ -168,14 +164,12 @@ class DTPlanner:
         self.encode(o_map)
         timings = {"encoder": (time.perf_counter() - t1) * 1e3}
         self._ctx.append((float(self.norm.rtg_in(self.rtg)), self._last_map, raw))
-        self._rank = 0
         traj, reject = self._ask(obs)
 
         def result(plan: Trajectory | None, source: str = "plan", reasons: tuple[str, ...] = (),
                    withheld: Trajectory | None = None) -> PlanResult:
             timings["total"] = (time.perf_counter() - t0) * 1e3
-            return PlanResult(plan, self.name, source, guided, reasons, withheld, timings,
-                              self._rank if plan is not None and source == "plan" else 0)
+            return PlanResult(plan, self.name, source, guided, reasons, withheld, timings)
 
         if traj is None:
             self._ctx.pop()  # a bad output must not become context for the next step
@@ -229,25 +223,15 @@ class DTPlanner:
         return (withheld if traj is None else traj), reject
 
     def _ask(self, obs: Observation) -> tuple[Trajectory | None, str | None]:
-        """The DT's answer to the context as it stands, checked: (its first plan that may fly, None), else (its
-        first plan, why not), or (None, 'non_finite'). The rank of the hypothesis that passed is kept."""
-        plans = self._answers(obs, 0)
-        if plans is None:
-            return None, "non_finite"
-        first = None
-        for rank, traj in enumerate(plans):
-            reject = self.check(traj, obs)
-            if reject is None:
-                self._rank = rank
-                return traj, None
-            first = first or (traj, reject)
-        return first
+        """The DT's answer to the context as it stands, checked: (its plan, why it may not fly or None), or
+        (None, 'non_finite')."""
+        traj = self._answer(obs, 0)
+        return (None, "non_finite") if traj is None else (traj, self.check(traj, obs))
 
-    def _answers(self, obs: Observation, sym: int) -> list[Trajectory] | None:
-        """The DT's plans for the context seen under symmetry ``sym``, one per hypothesis in the model's order;
-        None if its answer is not finite."""
+    def _answer(self, obs: Observation, sym: int) -> Trajectory | None:
+        """The DT's plan for the context seen under symmetry ``sym``; None if its answer is not finite."""
         pred = self._predict(self._context(sym))
-        return None if pred is None else [self._trajectory(self._action_back(p, sym), obs) for p in pred]
+        return None if pred is None else self._trajectory(self._action_back(pred, sym), obs)
 
     def _context(self, sym: int) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """The DT's inputs (RTG, latent, normalized target) of each context step, seen under symmetry ``sym``."""
@@ -265,8 +249,8 @@ class DTPlanner:
         nearest the local target, or None."""
         best, best_d = None, np.inf
         for i in range(1, len(self._mats)):
-            traj = next((t for t in self._answers(obs, i) or () if self.check(t, obs) is None), None)
-            if traj is None:  # no hypothesis of this copy may fly
+            traj = self._answer(obs, i)
+            if traj is None or self.check(traj, obs) is not None:
                 continue
             if (d := self._to_target(traj, obs)) < best_d:
                 best, best_d = traj, d
@@ -279,8 +263,8 @@ class DTPlanner:
                                     - obs.local_target_ned_m))
 
     def _predict(self, ctx: list[tuple[float, np.ndarray, np.ndarray]]) -> np.ndarray | None:
-        """The DT's network actions (M, 9) for the newest step of ``ctx`` (:meth:`_context`), the model's most
-        likely hypothesis first (M = 1 for a one-action model), or None if any is not finite."""
+        """The DT's network action (9,) for the newest step of ``ctx`` (:meth:`_context`), or None if it is not
+        finite."""
         k, n = self.k, len(ctx)
         rtg = np.zeros((1, k, 1), np.float32)
         lat = np.zeros((1, k, len(ctx[0][1])), np.float32)
@@ -291,7 +275,5 @@ class DTPlanner:
             j = k - n + i  # left padding: the newest step is always last
             rtg[0, j, 0], lat[0, j], tgt[0, j], mask[0, j] = r, z, t, 1.0
         out = self._dt.run(None, {"rtg": rtg, "latent": lat, "target": tgt, "action": act, "mask": mask})
-        pred = out[0][0, -1].reshape(-1, out[0].shape[-1])
-        if len(out) > 1:  # several hypotheses: in the model's own order (its logits, its costs)
-            pred = pred[hypothesis_order(out[1][0, -1], out[2][0, -1] if len(out) > 2 else None)]
+        pred = out[0][0, -1]
         return pred if np.all(np.isfinite(pred)) else None

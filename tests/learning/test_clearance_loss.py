@@ -95,19 +95,3 @@ def test_a_fine_tune_with_the_loss_reports_it(model, tmp_path):
     last = json.loads((ft / "train_log.json").read_text())["dt"][-1]
     for key in ("val_clearance", "val_too_near", "label_too_near"):
         assert 0.0 <= last[key] <= 1.0
-
-
-def test_a_hypothesis_costs_by_how_near_its_path_comes_on_its_steps_map():
-    maps = _pillar_maps([(56, 50)])  # a pillar 0.6 m ahead
-    data = Maps(maps)
-    data.target = np.zeros((1, 12))
-    data.traj_start = np.zeros(1, int)
-    clear = Clearance(NORM, 0.1, 0.35, data, distance_fields(data, 0.1), symmetries())
-    head = quintic.head_from_state(np.zeros(3), np.zeros(3), np.zeros(3))
-    ends = ((0.7, 0.0, 0.0), (0.4, 0.4, 0.0), (-0.7, 0.0, 0.0))  # through it, past it, away
-    hyp = torch.from_numpy(np.stack([NORM.action_in(quintic.solve_boundary(head, np.asarray(e), np.zeros(3),
-                                                                          np.zeros(3), 2.0).reshape(-1))
-                                     for e in ends]).astype(np.float32))[None, None]
-    cost = clear.costs(hyp, np.array([0]), np.array([0]), 0.5)[0, 0].numpy()
-    assert cost.shape == (3,) and cost[0] > 0.9  # through the pillar (its points fall within 0.05 m of it)
-    assert 0.1 < cost[1] < 0.4 and cost[2] == 0.0  # past it 0.37 m off costs a little; away, nothing

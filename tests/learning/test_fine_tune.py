@@ -1,5 +1,5 @@
-"""`flightstack train --init-from`: a fine-tune starts from its source model (D33); a card whose hypotheses are
-not what its graph gives is refused at load."""
+"""`flightstack train --init-from`: a fine-tune starts from its source model (D33); a card with several
+hypotheses, which D68 and D84–D86 rejected, is refused at load."""
 
 import json
 import shutil
@@ -45,14 +45,14 @@ def test_fine_tuning_starts_from_the_source_model(model, capsys):
     assert "autoencoder config" in capsys.readouterr().err
 
 
-def test_a_card_that_names_hypotheses_its_graph_does_not_give_is_refused(model, tmp_path):
+def test_a_card_with_several_hypotheses_is_refused(model, tmp_path):
     _, _, out = model
     bad = tmp_path / "m"
     shutil.copytree(out, bad, ignore=shutil.ignore_patterns("checkpoints"))
     data = json.loads((bad / "card.json").read_text())
     data["action_modes"] = 3
     (bad / "card.json").write_text(json.dumps(data))
-    with pytest.raises(CardError, match="declares outputs"):
+    with pytest.raises(CardError, match="3 hypotheses"):
         load_card(bad)
     data["action_modes"] = 1  # what older one-mode cards say
     (bad / "card.json").write_text(json.dumps(data))
