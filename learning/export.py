@@ -15,7 +15,7 @@ import torch
 from learning.dt_model import DecisionTransformer, MapEncoder
 from learning.reward import rtg_units
 from learning.train_data import StepData, window_inputs
-from planner.dt.card import CARD_FILE, CARD_FORMAT, sha256_of
+from planner.dt.card import CARD_FILE, CARD_FORMAT, HYPOTHESES_REJECTED, sha256_of
 from planner.dt.normalization import Normalization
 
 DT_INPUTS = ("rtg", "latent", "target", "action", "mask")
@@ -169,8 +169,8 @@ def load_torch_model(model_dir: Path) -> tuple[MapEncoder, DecisionTransformer]:
     w = torch.load(Path(model_dir) / TORCH_WEIGHTS, weights_only=False)
     dt_config = dict(w["dt_config"])
     if int(dt_config.pop("action_modes", 1)) != 1 or dt_config.pop("cost_head", False):
-        raise ValueError(f"{model_dir}: a model with several hypotheses (rejected: docs/decisions.md D68, D84–D86); "
-                         f"this code trains and flies one action per step")
+        raise ValueError(f"{model_dir}: a model with several hypotheses ({HYPOTHESES_REJECTED}); this code trains "
+                         f"and flies one action per step")
     ae_cfg, dt_cfg = from_dict(AEConfig, w["ae"]), from_dict(DTConfig, dt_config)
     enc = MapEncoder(ae_cfg, tuple(w["obs_shape"]))
     enc.load_state_dict(w["encoder"])

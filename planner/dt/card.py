@@ -14,6 +14,8 @@ from typing import Any
 
 CARD_FILE = "card.json"
 CARD_FORMAT = "flightstack-dt-card/1"
+HYPOTHESES_REJECTED = "rejected: docs/decisions.md D68, D84–D86"
+"""Why a model with several hypotheses is refused, as every reader of one (card, torch weights) says it."""
 REQUIRED = ("format", "files", "onnx_sha256", "obs_shape", "map_res_m", "latent_dim", "context_len", "target_dim",
             "action_dim", "action_norm", "target_norm", "rtg_scale", "rtg_norm", "n_step", "horizon_s", "rtg_range",
             "rtg_knob", "data_digest")
@@ -97,8 +99,8 @@ def load_card(model_dir: Path | str, check_graphs: bool = True) -> ModelCard:
     if data["format"] != CARD_FORMAT:
         raise CardError(f"{path}: format {data['format']!r}, this runtime reads {CARD_FORMAT!r}")
     if int(data.get("action_modes", 1)) != 1:  # cards of older models say 1
-        raise CardError(f"{path}: a model with {data['action_modes']} hypotheses (rejected: docs/decisions.md D68, "
-                        f"D84–D86); this runtime flies one action per step")
+        raise CardError(f"{path}: a model with {data['action_modes']} hypotheses ({HYPOTHESES_REJECTED}); this "
+                        f"runtime flies one action per step")
     card = ModelCard(root, data)
     for which in ("encoder", "dt"):
         f = card.path(which)
